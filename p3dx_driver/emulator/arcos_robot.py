@@ -1,0 +1,437 @@
+"""The P3-DX microcontroller (ARCOS) at protocol level: bytes in, bytes out, physics in between.
+
+This class has no I/O and no clock of its own: the caller hands it received bytes with the time they
+arrived (:meth:`ArcosEmulator.receive`), lets time pass (:meth:`ArcosEmulator.advance`) and collects the
+bytes it sends (:meth:`ArcosEmulator.take_output`). The real-time pty/TCP servers and the in-process
+lockstep link drive this same object, so a test in lockstep exercises exactly what a dry run serves.
+
+What it emulates is listed in firmware_protocol.md, "What the emulator emulates".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+import numpy as np
+
+from p3dx_driver.params import RobotParams, params_for
+from p3dx_driver.protocol import commands as cmd
+from p3dx_driver.protocol.commands import Command, ReceivedCommand, decode_command
+from p3dx_driver.protocol.config import ConfigPacket, encode_config
+from p3dx_driver.protocol.framing import FrameDecoder, encode_frame
+from p3dx_driver.protocol.sip import (
+    FLAG_ESTOP,
+    FLAG_MOTORS,
+    FLAG_SONAR_MASK,
+    EncoderPacket,
+    RobotIdentity,
+    StandardSip,
+    encode_encoder,
+    encode_identity,
+    encode_sip,
+)
+from p3dx_driver.sim.kinematics import MotionLimits, integrate_pose, ramp, wrap_angle
+from p3dx_driver.errors import ProtocolError
+
+#: Seconds of silence at a new baud rate after which both sides fall back (ARIA change log: ~0.5 s).
+BAUD_FALLBACK_S = 0.5
+#: Rate used by ESTOP (maximum deceleration), m/s^2 and rad/s^2.
+ESTOP_DECEL_M_S2 = 2.0
+ESTOP_DECEL_RAD_S2 = math.radians(500.0)
+#: The "reset" packet ARIA treats as a controller reset.
+RESET_PACKET_TYPE = 0xFF
+
+#: A collision check: (from_xy, to_xy, radius) -> True if the disc cannot move along that segment.
+CollisionCheck = Callable[[tuple[float, float], tuple[float, float], float], bool]
+
+
+class SyncState(Enum):
+    """Server states of the ARCOS connection life cycle."""
+
+    WAIT0 = 0
+    WAIT1 = 1
+    WAIT2 = 2
+    SYNCED = 3
+    OPEN = 4
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryError:
+    """Systematic and random wheel odometry error, applied to what the SIP reports, never to the truth.
+
+    :ivar left_scale: measured/true travel of the left wheel (wheel-radius mismatch).
+    :ivar right_scale: same for the right wheel.
+    :ivar slip_std: standard deviation of the per-step fractional slip on each wheel.
+    """
+
+    left_scale: float = 1.0
+    right_scale: float = 1.0
+    slip_std: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class EmulatorConfig:
+    """Everything that distinguishes one emulated robot from another."""
+
+    name: str = "P3DX-EMU"
+    robot_class: str = "Pioneer"
+    subclass: str = "p3dx-sh"
+    sip_cycle_s: float = 0.1
+    watchdog_s: float = 2.0
+    battery_v: float = 12.8
+    #: Volts lost per hour of driving; the battery never drops below 11.0 V in the emulator.
+    battery_drain_v_per_h: float = 0.3
+    physics_dt: float = 0.01
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    odometry_error: OdometryError = OdometryError()
+    seed: int = 0
+    #: CONFIG AutoBaud: 2 lets clients switch baud with HOSTBAUD.
+    auto_baud: int = 2
+    initial_baud: int = 9600
+
+
+@dataclass
+class _Motion:
+    """Setpoints and the state of the motor controller."""
+
+    trans_target: float = 0.0
+    rot_target: float = 0.0
+    wheel_targets: tuple[float, float] | None = None  # VEL2 mode, m/s
+    heading_target: float | None = None  # HEAD/DHEAD mode, odometric radians
+    move_remaining: float | None = None  # MOVE mode, metres
+    v: float = 0.0
+    w: float = 0.0
+    estop_braking: bool = False
+
+
+@dataclass
+class _Odometry:
+    x: float = 0.0
+    y: float = 0.0
+    th: float = 0.0
+    left_travel_m: float = 0.0
+    right_travel_m: float = 0.0
+    left_speed: float = 0.0
+    right_speed: float = 0.0
+
+
+class ArcosEmulator:
+    """One emulated P3-DX microcontroller."""
+
+    def __init__(self, config: EmulatorConfig = EmulatorConfig(), *, collision: CollisionCheck | None = None,
+                 now: float = 0.0) -> None:
+        self.config = config
+        self.params: RobotParams = params_for(config.robot_class, config.subclass)
+        self.collision = collision
+        self._rng = np.random.default_rng(config.seed)
+        self._decoder = FrameDecoder()
+        self._out = bytearray()
+        self._t = now
+        self.state = SyncState.WAIT0
+        self.baud = config.initial_baud
+        self._baud_fallback: tuple[int, float] | None = None  # (old baud, deadline)
+        self.true_pose = tuple(float(v) for v in config.start_pose)
+        self.odometry = _Odometry()
+        self.motion = _Motion()
+        self.battery_v = config.battery_v
+        self.estop_pressed = False
+        self.stalled = (False, False)
+        self.collisions = 0
+        self.packets_received = 0
+        self.commands_ignored = 0
+        self._restore_defaults()
+
+    # ------------------------------------------------------------------ defaults and status
+    def _restore_defaults(self) -> None:
+        """FLASH defaults, restored at power-up and on every CLOSE."""
+        self.motors_enabled = False
+        self.sonar_on = False
+        self.limits = MotionLimits()
+        self._next_sip: float | None = None
+        self._encoder_mode = 0
+        self._last_rx = self._t
+        self.watchdog_tripped = False
+        self.motion.trans_target = self.motion.rot_target = 0.0
+        self.motion.wheel_targets = self.motion.heading_target = self.motion.move_remaining = None
+        self.bumpstall = 0
+
+    @property
+    def now(self) -> float:
+        return self._t
+
+    @property
+    def odom_pose(self) -> tuple[float, float, float]:
+        """The controller's odometric pose (what SIPs report), in m and rad."""
+        return self.odometry.x, self.odometry.y, self.odometry.th
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """True body velocity (v m/s, w rad/s)."""
+        return self.motion.v, self.motion.w
+
+    def config_packet(self) -> ConfigPacket:
+        """The CONFIG packet this robot reports, with its current working limits."""
+        lim = self.limits
+        return ConfigPacket(
+            robot_class=self.config.robot_class, subclass=self.config.subclass, serial_number="EMU",
+            name=self.config.name, sip_cycle_ms=round(self.config.sip_cycle_s * 1000),
+            watchdog_ms=round(self.config.watchdog_s * 1000), auto_baud=self.config.auto_baud,
+            trans_vel_max_mm_s=round(lim.max_vel_m_s * 1000), rot_vel_max_deg_s=round(math.degrees(lim.max_rotvel_rad_s)),
+            trans_accel_mm_s2=round(lim.trans_accel_m_s2 * 1000), trans_decel_mm_s2=round(lim.trans_decel_m_s2 * 1000),
+            rot_accel_deg_s2=round(math.degrees(lim.rot_accel_rad_s2)), rot_decel_deg_s2=round(math.degrees(lim.rot_decel_rad_s2)),
+            firmware_version="p3dx-explore emulator",
+        )
+
+    # ------------------------------------------------------------------ the byte interface
+    def receive(self, data: bytes, now: float) -> None:
+        """Bytes arrived from the host at time ``now``."""
+        self.advance(now)
+        for frame in self._decoder.feed(data):
+            self.packets_received += 1
+            self._last_rx = now
+            self.watchdog_tripped = False
+            self._baud_fallback = None
+            try:
+                self._handle(decode_command(frame))
+            except ProtocolError:
+                self.commands_ignored += 1  # ARCOS silently ignores malformed commands
+
+    def take_output(self) -> bytes:
+        """Bytes the robot has sent since the last call."""
+        out = bytes(self._out)
+        self._out.clear()
+        return out
+
+    def next_event_time(self) -> float:
+        """When the robot next sends something on its own (a SIP), or +inf."""
+        return self._next_sip if self._next_sip is not None else math.inf
+
+    def advance(self, now: float) -> None:
+        """Run the controller and the physics up to ``now``, emitting SIPs at each cycle boundary."""
+        while self._t < now - 1e-12:
+            step_end = min(now, self._t + self.config.physics_dt)
+            if self._next_sip is not None:
+                step_end = min(step_end, self._next_sip)
+            self._physics(step_end - self._t)
+            self._t = step_end
+            if self._next_sip is not None and self._t >= self._next_sip - 1e-12:
+                self._emit_sip()
+                self._next_sip += self.config.sip_cycle_s
+        if self._baud_fallback is not None and now >= self._baud_fallback[1]:
+            self.baud, self._baud_fallback = self._baud_fallback[0], None
+
+    # ------------------------------------------------------------------ test and fault controls
+    def press_estop(self, pressed: bool = True) -> None:
+        """The red STOP button: motors off until released and re-enabled (firmware_protocol.md §5, FLAGS bit 5)."""
+        self.estop_pressed = pressed
+        if pressed:
+            self.motors_enabled = False
+
+    def reset_controller(self) -> None:
+        """Power-on-like reset: announce it with a 0xFF packet and drop the connection."""
+        self._out += encode_frame(RESET_PACKET_TYPE)
+        self.state = SyncState.WAIT0
+        self._restore_defaults()
+
+    # ------------------------------------------------------------------ command handling
+    def _handle(self, command: ReceivedCommand) -> None:
+        n = command.number
+        if self.state is SyncState.OPEN:
+            if n == Command.CLOSE:
+                self.state = SyncState.WAIT0
+                self._restore_defaults()
+            elif n not in (Command.PULSE, Command.OPEN):
+                self._command(command)
+            return
+        if self.state is SyncState.SYNCED:
+            if n == Command.OPEN:
+                self._open()
+            elif n == Command.CLOSE:
+                self.state = SyncState.WAIT0
+            return
+        # WAIT0/1/2: the sync handshake. A wrong step restarts it; SYNC0 always restarts at step 1.
+        expected = self.state.value
+        if n == expected:
+            if n == 2:
+                ident = RobotIdentity(self.config.name, self.config.robot_class, self.config.subclass)
+                self._out += encode_identity(ident)
+                self.state = SyncState.SYNCED
+            else:
+                self._out += cmd.sync(n)
+                self.state = SyncState(n + 1)
+        elif n == 0:
+            self._out += cmd.sync(0)
+            self.state = SyncState.WAIT1
+        else:
+            self.state = SyncState.WAIT0
+
+    def _open(self) -> None:
+        self.state = SyncState.OPEN
+        self.motors_enabled = False  # motors are disabled after every connect
+        self.sonar_on = True
+        self._next_sip = self._t + self.config.sip_cycle_s
+        self._last_rx = self._t
+
+    def _command(self, c: ReceivedCommand) -> None:
+        n, a = c.number, c.int_arg
+        m, lim = self.motion, self.limits
+        if n == Command.ENABLE:
+            self.motors_enabled = bool(a) and not self.estop_pressed
+        elif n == Command.SETA:
+            if a > 0:
+                self.limits = replace(lim, trans_accel_m_s2=min(a, 1000) / 1000.0)
+            elif a < 0:
+                self.limits = replace(lim, trans_decel_m_s2=min(-a, 1000) / 1000.0)
+        elif n == Command.SETV:
+            self.limits = replace(lim, max_vel_m_s=min(a / 1000.0, self.params.max_vel_m_s))
+        elif n == Command.SETRA:
+            if a > 0:
+                self.limits = replace(lim, rot_accel_rad_s2=math.radians(min(a, 500)))
+            elif a < 0:
+                self.limits = replace(lim, rot_decel_rad_s2=math.radians(min(-a, 500)))
+        elif n == Command.SETRV:
+            self.limits = replace(lim, max_rotvel_rad_s=min(math.radians(a), self.params.max_rotvel_rad_s))
+        elif n == Command.SETO:
+            self.odometry = replace_odometry(self.odometry)
+        elif n == Command.VEL:
+            m.trans_target, m.wheel_targets, m.move_remaining, m.estop_braking = a / 1000.0, None, None, False
+        elif n in (Command.RVEL, Command.ROTATE):
+            m.rot_target, m.wheel_targets, m.heading_target, m.estop_braking = math.radians(a), None, None, False
+        elif n == Command.HEAD:
+            m.heading_target, m.wheel_targets = float(wrap_angle(math.radians(a))), None
+        elif n == Command.DHEAD:
+            m.heading_target, m.wheel_targets = float(wrap_angle(self.odometry.th + math.radians(a))), None
+        elif n == Command.MOVE:
+            m.move_remaining, m.wheel_targets = a / 1000.0, None
+        elif n == Command.VEL2:
+            left, right = cmd.decode_vel2(a)
+            d = self.params.vel2_divisor / 1000.0
+            m.wheel_targets, m.heading_target, m.move_remaining = (left * d, right * d), None, None
+        elif n == Command.STOP:
+            m.trans_target = m.rot_target = 0.0
+            m.wheel_targets = m.heading_target = m.move_remaining = None
+        elif n == Command.ESTOP:
+            m.trans_target = m.rot_target = 0.0
+            m.wheel_targets = m.heading_target = m.move_remaining = None
+            m.estop_braking = True
+        elif n == Command.CONFIG:
+            self._out += encode_config(self.config_packet())
+        elif n == Command.ENCODER:
+            self._encoder_mode = a
+        elif n == Command.SONAR:
+            self.sonar_on = bool(a)
+        elif n == Command.BUMPSTALL:
+            self.bumpstall = a
+        elif n == Command.HOSTBAUD:
+            rates = {v: k for k, v in cmd.HOSTBAUD_INDEX.items()}
+            if a in rates and self.config.auto_baud:
+                self._baud_fallback = (self.baud, self._t + BAUD_FALLBACK_S)
+                self.baud = rates[a]
+        else:
+            self.commands_ignored += 1
+
+    # ------------------------------------------------------------------ physics
+    def _targets(self) -> tuple[float, float]:
+        """The (v, w) the controller steers toward this step."""
+        m, lim = self.motion, self.limits
+        if not self.motors_enabled or self.watchdog_tripped or self.estop_pressed or self.state is not SyncState.OPEN:
+            return 0.0, 0.0
+        if m.wheel_targets is not None:
+            left, right = m.wheel_targets
+            v, w = 0.5 * (left + right), (right - left) / self.params.track_m
+        else:
+            v, w = m.trans_target, m.rot_target
+            if m.move_remaining is not None:
+                v = math.copysign(min(lim.max_vel_m_s, math.sqrt(2 * lim.trans_decel_m_s2 * abs(m.move_remaining))),
+                                  m.move_remaining)
+            if m.heading_target is not None:
+                err = float(wrap_angle(m.heading_target - self.odometry.th))
+                w = math.copysign(min(lim.max_rotvel_rad_s, math.sqrt(2 * lim.rot_decel_rad_s2 * abs(err))), err)
+        return (float(np.clip(v, -lim.max_vel_m_s, lim.max_vel_m_s)),
+                float(np.clip(w, -lim.max_rotvel_rad_s, lim.max_rotvel_rad_s)))
+
+    def _physics(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        if self.state is SyncState.OPEN and self._t - self._last_rx > self.config.watchdog_s:
+            self.watchdog_tripped = True
+        m, lim = self.motion, self.limits
+        v_t, w_t = self._targets()
+        if m.estop_braking:
+            v = float(ramp(m.v, v_t, ESTOP_DECEL_M_S2, ESTOP_DECEL_M_S2, dt))
+            w = float(ramp(m.w, w_t, ESTOP_DECEL_RAD_S2, ESTOP_DECEL_RAD_S2, dt))
+        else:
+            v = float(ramp(m.v, v_t, lim.trans_accel_m_s2, lim.trans_decel_m_s2, dt))
+            w = float(ramp(m.w, w_t, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2, dt))
+        x, y, th = self.true_pose
+        nx, ny, nth = (float(q) for q in integrate_pose(x, y, th, v, w, dt))
+        blocked = self.collision is not None and (abs(v) > 0 or abs(w) > 0) and self.collision(
+            (x, y), (nx, ny), self.params.radius_m)
+        if blocked:
+            if not any(self.stalled):
+                self.collisions += 1
+            self.stalled = (True, True)
+            m.v = m.w = 0.0
+            self._odometry_step(0.0, 0.0, dt)
+            return
+        self.stalled = (False, False)
+        m.v, m.w = v, w
+        self.true_pose = (nx, ny, nth)
+        if m.move_remaining is not None:
+            m.move_remaining -= v * dt
+            if abs(m.move_remaining) < 0.002:
+                m.move_remaining, m.trans_target = None, 0.0
+        half = 0.5 * self.params.track_m * w
+        self._odometry_step((v - half) * dt, (v + half) * dt, dt)
+        self.battery_v = max(11.0, self.battery_v - self.config.battery_drain_v_per_h * dt / 3600.0 * (abs(v) > 0))
+
+    def _odometry_step(self, true_left: float, true_right: float, dt: float) -> None:
+        """Integrate what the encoders *measure*, with the configured error model."""
+        err = self.config.odometry_error
+        noise = self._rng.normal(0.0, err.slip_std, 2) if err.slip_std > 0 else (0.0, 0.0)
+        dl = true_left * err.left_scale * (1.0 + noise[0])
+        dr = true_right * err.right_scale * (1.0 + noise[1])
+        o = self.odometry
+        track = self.params.track_m
+        x, y, th = integrate_pose(o.x, o.y, o.th, 0.5 * (dl + dr) / dt, (dr - dl) / track / dt, dt)
+        o.x, o.y, o.th = float(x), float(y), float(th)
+        o.left_travel_m += dl
+        o.right_travel_m += dr
+        o.left_speed, o.right_speed = dl / dt, dr / dt
+
+    def _emit_sip(self) -> None:
+        o, p = self.odometry, self.params
+        flags = (FLAG_MOTORS if self.motors_enabled else 0) | (FLAG_SONAR_MASK if self.sonar_on else 0)
+        flags |= FLAG_ESTOP if self.estop_pressed else 0
+        stall = (0x0001 if self.stalled[0] else 0) | (0x0100 if self.stalled[1] else 0)
+        moving = abs(self.motion.v) > 1e-4 or abs(self.motion.w) > 1e-4
+        sip = StandardSip(
+            x_raw=_wrap16(round(o.x * 1000.0 / p.dist_conv)), y_raw=_wrap16(round(o.y * 1000.0 / p.dist_conv)),
+            th_raw=round(o.th / p.angle_conv), left_vel_mm_s=round(o.left_speed * 1000.0),
+            right_vel_mm_s=round(o.right_speed * 1000.0), battery_dv=round(self.battery_v * 10),
+            stall_bumpers=stall, control=0, flags=flags, compass=0, sonar=(),
+            grip_state=0, anport=0, analog=0, digin=0xFF, digout=0, battery_x10=round(self.battery_v * 10),
+            charge_state=0, rotvel_x10=round(math.degrees((o.right_speed - o.left_speed) / p.track_m) * 10),
+            fault_flags=0, moving=moving,
+        )
+        self._out += encode_sip(sip)
+        if self._encoder_mode:
+            ticks_mm = self.config_packet().ticks_mm
+            self._out += encode_encoder(EncoderPacket(round(o.left_travel_m * 1000 * ticks_mm),
+                                                      round(o.right_travel_m * 1000 * ticks_mm)))
+            if self._encoder_mode == 1:
+                self._encoder_mode = 0
+
+
+def replace_odometry(o: _Odometry) -> _Odometry:
+    """SETO: the odometric pose returns to (0, 0, 0); wheel travel counters keep counting."""
+    return _Odometry(left_travel_m=o.left_travel_m, right_travel_m=o.right_travel_m,
+                     left_speed=o.left_speed, right_speed=o.right_speed)
+
+
+def _wrap16(v: int) -> int:
+    """Wrap an integer into int16 range, as the controller's counters do."""
+    return ((v + 0x8000) & 0xFFFF) - 0x8000

@@ -1,0 +1,76 @@
+"""Robot parameters by SYNC2 subclass, as ARIA's ``params/<subclass>.p`` files give them (firmware_protocol.md §7).
+
+Only the Pioneer models whose parameters our fact sheet documents are accepted. An unknown subclass is
+refused rather than guessed: wrong conversion factors would make odometry silently wrong by a factor of 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from p3dx_driver.errors import NotAPioneerError
+
+
+@dataclass(frozen=True, slots=True)
+class RobotParams:
+    """Geometry, conversion factors and absolute limits of one robot model."""
+
+    subclass: str
+    robot_class: str = "Pioneer"
+    #: mm per position count (1.0 on ARCOS p3dx-sh, 0.485 on the old p3dx controller).
+    dist_conv: float = 1.0
+    #: rad per heading count: 2*pi/4096 (the .p file's rounded 0.00153 would lose 0.26 % per turn).
+    angle_conv: float = 2.0 * math.pi / 4096.0
+    #: mm/s per velocity unit.
+    vel_conv: float = 1.0
+    #: rad/s of rotation per mm/s of (right - left)/2 wheel speed difference.
+    diff_conv: float = 0.0056
+    #: mm/s per VEL2 unit.
+    vel2_divisor: float = 20.0
+    radius_m: float = 0.250
+    width_m: float = 0.425
+    length_front_m: float = 0.210
+    length_rear_m: float = 0.301
+    #: Absolute maximum translational velocity the firmware allows, m/s.
+    max_vel_m_s: float = 2.2
+    #: Absolute maximum rotational velocity, rad/s (500 deg/s).
+    max_rotvel_rad_s: float = math.radians(500.0)
+    #: Laser mount on the robot, from the params file (LaserX, LaserY, LaserTh).
+    laser_x_m: float = 0.021
+    laser_y_m: float = 0.0
+    laser_th_rad: float = 0.0
+    #: Baud rate ARIA switches to after CONFIG (SwitchToBaudRate); 0 disables the switch.
+    switch_to_baud: int = 38400
+
+    @property
+    def track_m(self) -> float:
+        """Effective wheel track implied by DiffConvFactor (about 0.357 m)."""
+        return 2.0 / self.diff_conv / 1000.0
+
+
+#: Parameters of every subclass we support, keyed by the lower-cased SYNC2 subclass string.
+KNOWN_ROBOTS: dict[str, RobotParams] = {
+    "p3dx-sh": RobotParams("p3dx-sh"),
+    "p3dx": RobotParams("p3dx", dist_conv=0.485, laser_x_m=0.018),
+}
+
+
+def params_for(robot_class: str, subclass: str, *, laser_override: tuple[float, float, float] | None = None) -> RobotParams:
+    """The parameters for a SYNC2 identity.
+
+    :param laser_override: (x m, y m, yaw rad) replacing the params file's laser mount.
+    :raises NotAPioneerError: if the class is not a Pioneer or the subclass is not one we know.
+    """
+    if robot_class.strip().lower() != "pioneer":
+        raise NotAPioneerError(f"robot class {robot_class!r} is not a Pioneer", stage="sync2")
+    key = subclass.strip().lower()
+    if key not in KNOWN_ROBOTS:
+        raise NotAPioneerError(
+            f"unknown Pioneer subtype {subclass!r}; supported: {', '.join(sorted(KNOWN_ROBOTS))}", stage="sync2"
+        )
+    params = KNOWN_ROBOTS[key]
+    if laser_override is not None:
+        x, y, th = laser_override
+        params = replace(params, laser_x_m=x, laser_y_m=y, laser_th_rad=th)
+    return params

@@ -1,0 +1,463 @@
+"""The P3-DX client: handshake, SIP stream, keep-alive, velocity commands, lost-link detection, clean stop.
+
+It sees only a :class:`~p3dx_driver.transport.link.Link` and that link's clock, so the same code drives a
+real robot on ``/dev/ttyUSB0``, MobileSim on ``tcp://localhost:8101`` and the emulator in lockstep.
+
+The client is single-threaded and driven by the SIP stream: :meth:`P3dxRobot.read_state` waits for the
+next SIP and, while doing so, sends the keep-alive. There is deliberately no background thread that
+keeps the robot alive on its own: if the control loop hangs, the keep-alive stops and the robot's own
+watchdog stops the motors, which is what the watchdog is for.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from types import TracebackType
+
+from p3dx_driver.errors import ConnectionLost, HandshakeError, LinkError, NotAPioneerError, PacketError
+from p3dx_driver.params import RobotParams, params_for
+from p3dx_driver.protocol import commands as cmd
+from p3dx_driver.protocol.config import ConfigPacket, parse_config
+from p3dx_driver.protocol.framing import Frame, FrameDecoder
+from p3dx_driver.protocol.sip import (
+    CONFIG_PACKET,
+    ENCODER_PACKET,
+    RESET_PACKETS,
+    EncoderPacket,
+    PositionUnwrapper,
+    RobotIdentity,
+    StandardSip,
+    parse_encoder,
+    parse_identity,
+    parse_sip,
+)
+from p3dx_driver.sim.kinematics import wrap_angle
+from p3dx_driver.transport.link import Link, open_link
+
+log = logging.getLogger(__name__)
+
+#: Seconds to wait for each SYNC echo (ARIA: 1000 ms).
+SYNC_REPLY_TIMEOUT_S = 1.0
+#: SYNC attempts that get no reply before we give up (3 s in all, well inside 10 s).
+MAX_SYNC_SILENCES = 3
+#: Wrong replies tolerated before deciding the device is not a Pioneer.
+MAX_SYNC_WRONG_REPLIES = 6
+#: How long to wait for the CONFIG packet after OPEN, and how often to ask again (ARIA: 1000 / 200 ms).
+CONFIG_TIMEOUT_S = 1.0
+CONFIG_RETRY_S = 0.2
+#: Baud-switch confirmation window (ARIA: 900 ms).
+BAUD_CONFIRM_S = 0.9
+#: No SIP for this long means the link is dead. ARIA waits 8 s; a moving robot that cannot see its own
+#: odometry for a second must stop and reconnect instead.
+LOST_LINK_TIMEOUT_S = 1.0
+#: Resend the current setpoints (or PULSE) this often: well inside the 2 s watchdog, as ARIA's 500 ms.
+KEEPALIVE_S = 0.3
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """One SIP in SI units (REP-103: x forward, y left, yaw CCW) with the time it was received."""
+
+    stamp: float
+    x: float
+    y: float
+    yaw: float
+    v: float
+    w: float
+    left_wheel_m_s: float
+    right_wheel_m_s: float
+    battery_v: float
+    motors_enabled: bool
+    estop: bool
+    left_stall: bool
+    right_stall: bool
+    front_bumpers: int
+    rear_bumpers: int
+    sip: StandardSip
+
+    @property
+    def stalled(self) -> bool:
+        return self.left_stall or self.right_stall
+
+    @property
+    def bumped(self) -> bool:
+        return bool(self.front_bumpers or self.rear_bumpers)
+
+
+def _signed15(raw: int) -> int:
+    return raw - 0x8000 if raw & 0x4000 else raw
+
+
+class P3dxRobot:
+    """A connected Pioneer. Use :meth:`connect`, and close it with ``with`` so the robot always stops."""
+
+    def __init__(self, link: Link, *, max_vel_m_s: float | None = None, max_rotvel_rad_s: float | None = None,
+                 switch_baud: bool = True, auto_reconnect: bool = True,
+                 lost_link_timeout_s: float = LOST_LINK_TIMEOUT_S, keepalive_s: float = KEEPALIVE_S,
+                 laser_override: tuple[float, float, float] | None = None) -> None:
+        self.link = link
+        self.clock = link.clock
+        self.switch_baud = switch_baud
+        self.auto_reconnect = auto_reconnect
+        self.lost_link_timeout_s = lost_link_timeout_s
+        self.keepalive_s = keepalive_s
+        self._laser_override = laser_override
+        self._user_max_vel = max_vel_m_s
+        self._user_max_rotvel = max_rotvel_rad_s
+        self._decoder = FrameDecoder()
+        self.identity: RobotIdentity | None = None
+        self.params: RobotParams | None = None
+        self.config: ConfigPacket | None = None
+        self.encoder: EncoderPacket | None = None
+        self.state: RobotState | None = None
+        self.connected = False
+        self.lost = False
+        self.reconnects = 0
+        self.sips_received = 0
+        self._first_sip_time: float | None = None
+        self._unwrap = PositionUnwrapper()
+        self._origin = (0, 0)
+        self._last_sip_time = 0.0
+        self._last_tx = -math.inf
+        self._want_motors = False
+        self._setpoint = (0, 0)  # (mm/s, deg/s) last commanded
+        self._last_clamp_warning = -math.inf
+        self._closed = False
+
+    # ------------------------------------------------------------------ life cycle
+    @classmethod
+    def connect(cls, url: str, **kwargs: object) -> P3dxRobot:
+        """Open ``url`` and run the full handshake.
+
+        :raises LinkError: the port cannot be opened.
+        :raises HandshakeError: the far end does not complete the handshake (NotAPioneerError if it answers
+            but is not a Pioneer we know).
+        """
+        link = open_link(url)
+        robot = cls(link, **kwargs)  # type: ignore[arg-type]
+        try:
+            robot.handshake()
+        except BaseException:
+            link.close()
+            raise
+        return robot
+
+    def __enter__(self) -> P3dxRobot:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def handshake(self) -> None:
+        """SYNC0/1/2, OPEN, PULSE, CONFIG, the optional baud switch, and the first SIP."""
+        self.connected = False
+        self._decoder.reset()
+        self._drain(0.2)
+        self.identity = self._sync()
+        self.params = params_for(self.identity.robot_class, self.identity.subclass, laser_override=self._laser_override)
+        self._send(cmd.open_connection())
+        self._send(cmd.pulse())
+        self._unwrap = PositionUnwrapper()
+        self.state = None
+        self.config = self._request_config()
+        if self.config is None:
+            log.warning("no CONFIG packet from %s within %.1f s; using parameter-file limits", self.link.url, CONFIG_TIMEOUT_S)
+        self._maybe_switch_baud()
+        if self.state is None and self._wait_for(lambda f: f.type & 0xF0 == 0x30, 1.0) is None:
+            raise HandshakeError(f"{self.link.url} opened the connection but sends no SIPs", stage="sip")
+        self.connected = True
+        self.lost = False
+        self._last_sip_time = self.clock.now()
+        log.info("connected to %s: %s %s %r at %d baud", self.link.url, self.identity.robot_class,
+                 self.identity.subclass, self.identity.name, self.link.baudrate)
+
+    def close(self) -> None:
+        """Stop, disable the motors, CLOSE and release the port. Idempotent; safe on a dead link."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.connected:
+            try:
+                self._send(cmd.vel(0))
+                self._send(cmd.rvel(0))
+                self._send(cmd.enable_motors(False))
+                self._pump(0.1)
+                self._send(cmd.close_connection())
+            except LinkError as exc:
+                log.warning("could not send the stop sequence: %s", exc)
+        self.connected = False
+        self.link.close()
+
+    # ------------------------------------------------------------------ the SIP stream
+    def read_state(self, timeout: float | None = None) -> RobotState:
+        """Wait for the next SIP and return it in SI units, keeping the robot's watchdog fed.
+
+        :raises ConnectionLost: no SIP within the lost-link timeout and no reconnect succeeded.
+        """
+        if self._closed:
+            raise ConnectionLost("the robot connection is closed")
+        if self.lost:
+            self._try_reconnect()
+        deadline = self.clock.now() + (self.lost_link_timeout_s if timeout is None else timeout)
+        count = self.sips_received
+        while self.sips_received == count:
+            now = self.clock.now()
+            if now - self._last_sip_time > self.lost_link_timeout_s:
+                self._mark_lost(f"no SIP from {self.link.url} for {now - self._last_sip_time:.2f} s")
+                self._try_reconnect()
+                deadline = self.clock.now() + self.lost_link_timeout_s
+                count = self.sips_received
+                continue
+            if now >= deadline:
+                raise ConnectionLost(f"no SIP within {timeout} s")
+            self._keepalive()
+            try:
+                self._pump(min(deadline, self._last_sip_time + self.lost_link_timeout_s) - now + 1e-6)
+            except LinkError as exc:
+                self._mark_lost(str(exc))
+        assert self.state is not None
+        return self.state
+
+    @property
+    def sip_rate_hz(self) -> float:
+        """SIPs per second since the first one (0 before two arrive)."""
+        if self._first_sip_time is None or self.sips_received < 2:
+            return 0.0
+        span = self._last_sip_time - self._first_sip_time
+        return (self.sips_received - 1) / span if span > 0 else 0.0
+
+    # ------------------------------------------------------------------ commands
+    def enable_motors(self, on: bool = True) -> None:
+        self._require_link()
+        self._want_motors = on
+        if not on:
+            self._setpoint = (0, 0)
+        self._send(cmd.enable_motors(on))
+
+    def drive(self, v_m_s: float, w_rad_s: float) -> tuple[float, float]:
+        """Command body velocities, clamped to the robot's and the user's limits.
+
+        :returns: the (v, w) actually sent, after clamping and unit rounding.
+        :raises ConnectionLost: while the link is down.
+        """
+        self._require_link()
+        v_max, w_max = self.velocity_limits
+        v = min(max(v_m_s, -v_max), v_max)
+        w = min(max(w_rad_s, -w_max), w_max)
+        if (v, w) != (v_m_s, w_rad_s) and self.clock.now() - self._last_clamp_warning > 1.0:
+            self._last_clamp_warning = self.clock.now()
+            log.warning("velocity (%.3f m/s, %.3f rad/s) clamped to (%.3f, %.3f)", v_m_s, w_rad_s, v, w)
+        assert self.params is not None
+        mm_s = round(v * 1000.0 / self.params.vel_conv)
+        deg_s = round(math.degrees(w))
+        self._setpoint = (mm_s, deg_s)
+        self._send(cmd.vel(mm_s) + cmd.rvel(deg_s))
+        return mm_s / 1000.0 * self.params.vel_conv, math.radians(deg_s)
+
+    def drive_wheels(self, left_m_s: float, right_m_s: float) -> None:
+        """Independent wheel velocities (VEL2), each clamped to the translational limit."""
+        self._require_link()
+        assert self.params is not None
+        v_max = self.velocity_limits[0]
+        units = [round(min(max(s, -v_max), v_max) * 1000.0 / self.params.vel2_divisor) for s in (left_m_s, right_m_s)]
+        units = [min(max(u, -127), 127) for u in units]
+        self._send(cmd.vel2(units[0], units[1]))
+
+    def stop(self) -> None:
+        """Zero both velocity setpoints (the motors stay enabled)."""
+        self._require_link()
+        self._setpoint = (0, 0)
+        self._send(cmd.vel(0) + cmd.rvel(0))
+
+    def send_raw(self, packet: bytes) -> None:
+        """Send a pre-built command packet (see :mod:`p3dx_driver.protocol.commands`)."""
+        self._require_link()
+        self._send(packet)
+
+    @property
+    def velocity_limits(self) -> tuple[float, float]:
+        """(m/s, rad/s): the least of the firmware's absolute maxima, its CONFIG maxima and the user's."""
+        assert self.params is not None
+        v, w = self.params.max_vel_m_s, self.params.max_rotvel_rad_s
+        if self.config is not None and self.config.trans_vel_max_mm_s > 0:
+            v = min(v, self.config.trans_vel_max_mm_s / 1000.0)
+        if self.config is not None and self.config.rot_vel_max_deg_s > 0:
+            w = min(w, math.radians(self.config.rot_vel_max_deg_s))
+        if self._user_max_vel is not None:
+            v = min(v, self._user_max_vel)
+        if self._user_max_rotvel is not None:
+            w = min(w, self._user_max_rotvel)
+        return v, w
+
+    # ------------------------------------------------------------------ internals
+    def _send(self, data: bytes) -> None:
+        self.link.write(data)
+        self._last_tx = self.clock.now()
+
+    def _require_link(self) -> None:
+        if self._closed or not self.connected or self.lost:
+            raise ConnectionLost(f"the link to {self.link.url} is down; command refused")
+
+    def _keepalive(self) -> None:
+        if self.clock.now() - self._last_tx < self.keepalive_s:
+            return
+        data = cmd.pulse()
+        if self._setpoint != (0, 0):
+            data = cmd.vel(self._setpoint[0]) + cmd.rvel(self._setpoint[1])
+        if self._want_motors and self.state is not None and not self.state.motors_enabled and not self.state.estop:
+            data = cmd.enable_motors(True) + data
+        self._send(data)
+
+    def _pump(self, timeout: float) -> list[Frame]:
+        """Read for up to ``timeout`` s (returning early once anything arrives) and handle the frames."""
+        data = self.link.read(max(0.0, timeout))
+        frames = self._decoder.feed(data) if data else []
+        for frame in frames:
+            self._handle(frame)
+        return frames
+
+    def _handle(self, frame: Frame) -> None:
+        if frame.type & 0xF0 == 0x30 and self.params is not None:
+            try:
+                sip = parse_sip(frame.type, frame.payload)
+            except PacketError as exc:
+                log.warning("dropped a malformed SIP: %s", exc)
+                return
+            self._on_sip(sip)
+        elif frame.type == CONFIG_PACKET:
+            self.config = parse_config(frame.payload)
+        elif frame.type == ENCODER_PACKET:
+            try:
+                self.encoder = parse_encoder(frame.payload)
+            except PacketError as exc:
+                log.warning("dropped a malformed ENCODER packet: %s", exc)
+        elif frame.type in RESET_PACKETS and self.connected:
+            self._mark_lost("the microcontroller reset")
+
+    def _on_sip(self, sip: StandardSip) -> None:
+        p = self.params
+        assert p is not None
+        now = self.clock.now()
+        if self.state is None:
+            self._origin = (_signed15(sip.x_raw), _signed15(sip.y_raw))
+        cx, cy = self._unwrap.update(sip.x_raw, sip.y_raw)
+        left = sip.left_vel_mm_s * p.vel_conv / 1000.0
+        right = sip.right_vel_mm_s * p.vel_conv / 1000.0
+        w = math.radians(sip.rotvel_x10 / 10.0) if sip.rotvel_x10 is not None else (right - left) * 1000.0 / 2.0 * p.diff_conv
+        self.state = RobotState(
+            stamp=now, x=(self._origin[0] + cx) * p.dist_conv / 1000.0, y=(self._origin[1] + cy) * p.dist_conv / 1000.0,
+            yaw=float(wrap_angle(sip.th_raw * p.angle_conv)), v=0.5 * (left + right), w=w,
+            left_wheel_m_s=left, right_wheel_m_s=right, battery_v=sip.battery_v, motors_enabled=sip.motors_enabled,
+            estop=sip.estop_pressed, left_stall=sip.left_stall, right_stall=sip.right_stall,
+            front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip,
+        )
+        self.sips_received += 1
+        if self._first_sip_time is None:
+            self._first_sip_time = now
+        self._last_sip_time = now
+
+    def _wait_for(self, predicate, timeout: float) -> Frame | None:  # type: ignore[no-untyped-def]
+        deadline = self.clock.now() + timeout
+        while (left := deadline - self.clock.now()) > 0:
+            for frame in self._pump(left):
+                if predicate(frame):
+                    return frame
+        return None
+
+    def _drain(self, quiet_s: float) -> None:
+        """Discard whatever the far end is still sending until it has been quiet for ``quiet_s``."""
+        limit = self.clock.now() + 5 * quiet_s
+        while self.clock.now() < limit and self.link.read(quiet_s):
+            pass
+        self._decoder.reset()
+
+    def _sync(self) -> RobotIdentity:
+        step, silences, wrong = 0, 0, 0
+        while True:
+            self._send(cmd.sync(step))
+            frame = self._wait_for(lambda f: True, SYNC_REPLY_TIMEOUT_S)
+            if frame is None:
+                silences += 1
+                if silences >= MAX_SYNC_SILENCES:
+                    if self._decoder.junk_bytes or self._decoder.rejected:
+                        raise NotAPioneerError(f"{self.link.url} answers with bytes that are not ARCOS packets "
+                                               "(wrong device or baud rate?)", stage=f"sync{step}")
+                    raise HandshakeError(f"no answer from {self.link.url} to SYNC{step} after {silences} tries "
+                                         "(robot off, wrong port, or not a Pioneer?)", stage=f"sync{step}")
+                # A robot left synced or open by a dead client ignores SYNC0: CLOSE puts it back to waiting.
+                self._send(cmd.close_connection())
+                self._drain(0.1)
+                step = 0
+                continue
+            if frame.type == step:
+                if step == 2:
+                    try:
+                        return parse_identity(frame.payload)
+                    except PacketError as exc:
+                        raise NotAPioneerError(f"{self.link.url}: malformed SYNC2 reply: {exc}", stage="sync2") from None
+                step += 1
+                continue
+            wrong += 1
+            if wrong > MAX_SYNC_WRONG_REPLIES:
+                raise NotAPioneerError(f"{self.link.url} answers, but not as a Pioneer (packet type 0x{frame.type:02X})",
+                                       stage=f"sync{step}")
+            if frame.type & 0xF0 == 0x30:
+                log.info("robot at %s was still open from an earlier session; closing it first", self.link.url)
+                self._send(cmd.close_connection())
+            self._drain(0.2)
+            step = 0
+
+    def _request_config(self) -> ConfigPacket | None:
+        deadline = self.clock.now() + CONFIG_TIMEOUT_S
+        while self.clock.now() < deadline:
+            self._send(cmd.request_config())
+            frame = self._wait_for(lambda f: f.type == CONFIG_PACKET, min(CONFIG_RETRY_S, deadline - self.clock.now()))
+            if frame is not None:
+                return parse_config(frame.payload)
+        return None
+
+    def _maybe_switch_baud(self) -> None:
+        assert self.params is not None
+        target = self.params.switch_to_baud
+        old = self.link.baudrate
+        if not (self.switch_baud and self.link.is_serial and self.config is not None and self.config.auto_baud == 2
+                and target > old):
+            return
+        self._send(cmd.hostbaud(target))
+        self.clock.sleep(0.01)
+        self.link.set_baudrate(target)
+        self._decoder.reset()
+        self.clock.sleep(0.01)
+        deadline = self.clock.now() + BAUD_CONFIRM_S
+        while self.clock.now() < deadline:
+            self._send(cmd.pulse())
+            if self._wait_for(lambda f: True, min(0.1, deadline - self.clock.now())) is not None:
+                log.info("switched %s to %d baud", self.link.url, target)
+                return
+        log.warning("robot did not answer at %d baud; staying at %d", target, old)
+        self.link.set_baudrate(old)
+        self._decoder.reset()
+        self._drain(0.6)  # the robot falls back after 0.5 s of silence at the new rate
+
+    def _mark_lost(self, why: str) -> None:
+        if not self.lost:
+            log.warning("link lost: %s", why)
+        self.lost = True
+
+    def _try_reconnect(self) -> None:
+        if not self.auto_reconnect:
+            raise ConnectionLost(f"link to {self.link.url} lost")
+        want_motors = self._want_motors
+        try:
+            self.link.reopen()
+            self.handshake()
+        except (LinkError, HandshakeError) as exc:
+            raise ConnectionLost(f"link to {self.link.url} lost; reconnect failed: {exc}") from None
+        self.reconnects += 1
+        self._setpoint = (0, 0)
+        if want_motors:
+            self.enable_motors(True)
+        log.info("reconnected to %s (reconnect #%d)", self.link.url, self.reconnects)

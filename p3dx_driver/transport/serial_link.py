@@ -1,0 +1,110 @@
+"""Serial ports and TCP streams through pyserial (``serial_for_url``), with errors in our own tree."""
+
+from __future__ import annotations
+
+import errno
+import os
+import re
+
+import serial
+
+from p3dx_driver.clock import RealClock
+from p3dx_driver.errors import ConfigError, LinkError
+
+#: Baud rate every Pioneer controller listens at after power-up and after CLOSE.
+DEFAULT_BAUD = 9600
+
+_TCP = re.compile(r"^tcp://(?P<host>[^:/]+):(?P<port>\d+)/?$")
+
+
+def _pyserial_url(url: str) -> tuple[str, bool]:
+    """Map our URL onto pyserial's and say whether the link is a real UART."""
+    if url.startswith("tcp://"):
+        m = _TCP.match(url)
+        if not m:
+            raise ConfigError(f"malformed TCP URL {url!r}: expected tcp://HOST:PORT")
+        return f"socket://{m['host']}:{m['port']}", False
+    if "://" in url:
+        raise ConfigError(f"unsupported port URL {url!r}: use a device path, tcp://HOST:PORT or lockstep://")
+    return url, True
+
+
+class SerialLink:
+    """A device path or ``tcp://`` URL, opened raw at 9600 8N1 with no flow control."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.clock = RealClock()
+        self._target, self.is_serial = _pyserial_url(url)
+        self._port: serial.SerialBase | None = None
+        self._open()
+
+    def _open(self) -> None:
+        if self.is_serial and not os.path.exists(self._target):
+            raise LinkError(f"no such port {self._target}")
+        try:
+            self._port = serial.serial_for_url(self._target, baudrate=DEFAULT_BAUD, timeout=0,
+                                               write_timeout=1.0, exclusive=True if self.is_serial else None)
+        except serial.SerialException as exc:
+            raise LinkError(_describe_open_error(self.url, exc)) from None
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {self.url}: {exc}") from None
+
+    @property
+    def baudrate(self) -> int:
+        return int(self._port.baudrate) if self._port is not None else DEFAULT_BAUD
+
+    def set_baudrate(self, baud: int) -> None:
+        if self.is_serial and self._port is not None:
+            self._port.baudrate = baud
+
+    def write(self, data: bytes) -> None:
+        port = self._require()
+        try:
+            port.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"write to {self.url} failed: {exc}") from None
+
+    def read(self, timeout: float) -> bytes:
+        port = self._require()
+        try:
+            port.timeout = max(0.0, timeout)
+            first = port.read(1)
+            if not first:
+                return b""
+            waiting = port.in_waiting
+            return first + (port.read(waiting) if waiting else b"")
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"read from {self.url} failed: {exc}") from None
+
+    def reopen(self) -> None:
+        self.close()
+        self._open()
+
+    def close(self) -> None:
+        if self._port is not None:
+            try:
+                self._port.close()
+            except (serial.SerialException, OSError):
+                pass
+            self._port = None
+
+    def _require(self) -> serial.SerialBase:
+        if self._port is None:
+            raise LinkError(f"{self.url} is closed")
+        return self._port
+
+
+def _describe_open_error(url: str, exc: serial.SerialException) -> str:
+    """One clear line for the ways opening a port fails."""
+    code = getattr(exc, "errno", None)
+    text = str(exc)
+    if code == errno.EACCES or "Permission denied" in text:
+        return f"permission denied on {url} (add your user to the 'dialout' group, then log in again)"
+    if code == errno.ECONNREFUSED or "refused" in text:
+        return f"connection refused at {url} (is the simulator or emulator running?)"
+    if code == errno.EBUSY or "busy" in text.lower() or "lock" in text.lower():
+        return f"{url} is in use by another program"
+    if code == errno.ENOENT:
+        return f"no such port {url}"
+    return f"cannot open {url}: {text}"
