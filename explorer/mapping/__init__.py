@@ -1,0 +1,1 @@
+"""Mapping: the growing log-odds occupancy grid the global layer plans on."""

@@ -1,0 +1,277 @@
+"""A log-odds occupancy grid that grows as the robot explores.
+
+GDAE plans on a SLAM occupancy grid (IDLE's information term, the planner that backtracks). We build our
+own: each scan is ray traced at the laser's pose, beams that returned clear the cells they crossed and
+mark the cell they hit; beams with no return (``+inf``) clear space up to a bounded range but mark
+nothing, because "no echo" also happens on glass and black surfaces. The disc the robot stands on is
+free by construction, which also wipes a person who walked away from where the robot now is.
+
+The grid has no fixed bounds: it grows in whole chunks whenever a scan would reach past its edge, so a
+goal 100 m away needs no map size up front. Cells are indexed ``[iy, ix]`` with row 0 at the bottom
+(smallest world y), as :class:`p3dx_driver.sim.map_file.OccupancyMap` is, and the grid origin always sits
+on a multiple of the chunk size, so a cell's world position never changes when the grid grows.
+
+Ray tracing is vectorised: every beam is sampled once per cell length along its whole length at once
+(samples past a beam's end collapse onto its end point), the touched cells are flagged in a scratch
+window around the sensor and each flagged cell gets exactly one update per scan, however many beams
+crossed it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from p3dx_driver.errors import ConfigError
+from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.sim.map_file import FREE, OCCUPIED, UNKNOWN, OccupancyMap
+
+Pose2D = tuple[float, float, float]
+
+
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+@dataclass(frozen=True)
+class MapperParams:
+    """Mapper settings; every one is a named threshold with its source.
+
+    :ivar resolution: cell edge (m). Ours (project brief), twice as fine as IDLE's 0.1 m example map.
+    :ivar chunk_cells: the grid grows by whole chunks of this many cells (ours: 256 cells = 12.8 m), so
+        growth is rare and a cell's index offset stays an integer number of chunks.
+    :ivar hit_log_odds: log-odds added to the cell a beam hit. Ours: logit(0.7), the usual inverse
+        sensor model of a lidar hit (gmapping/cartographer-like).
+    :ivar miss_log_odds: log-odds added to each cell a beam crossed. Ours: logit(0.4).
+    :ivar min_log_odds: lower clamp. Ours: logit(0.12); a long-free cell turns occupied after 4 hits,
+        so a person stepping into a corridor appears within 0.4 s at 10 Hz.
+    :ivar max_log_odds: upper clamp. Ours: logit(0.97); a wall seen for long clears after ~9 misses.
+    :ivar occupied_probability: above it a cell exports as 100. map_server's ``occupied_thresh`` 0.65.
+    :ivar free_probability: below it a cell exports as 0. Ours: 0.35, i.e. two consecutive misses, so
+        free space shows after 0.2 s at 10 Hz while one spurious miss does not clear a wall cell.
+    :ivar max_range: a finite reading above it is treated as no return. GDAE caps readings at 10 m
+        (G/env: inf or > 10 m becomes 10 m); the scanner's own ``range_max`` also applies.
+    :ivar free_space_clearing_range: how far a no-return beam clears free space (m). Ours: half of the
+        10 m cap, because a missing echo is weak evidence (glass, black cloth, sunlight).
+    :ivar robot_radius: the disc cleared under the robot at every update (m). P3-DX footprint radius
+        250 mm (AriaCoda ``params/p3dx-sh.p``).
+    """
+
+    resolution: float = 0.05
+    chunk_cells: int = 256
+    hit_log_odds: float = _logit(0.7)
+    miss_log_odds: float = _logit(0.4)
+    min_log_odds: float = _logit(0.12)
+    max_log_odds: float = _logit(0.97)
+    occupied_probability: float = 0.65
+    free_probability: float = 0.35
+    max_range: float = 10.0
+    free_space_clearing_range: float = 5.0
+    robot_radius: float = 0.25
+
+    def __post_init__(self) -> None:
+        if not (self.resolution > 0 and math.isfinite(self.resolution)):
+            raise ConfigError(f"resolution must be positive, got {self.resolution!r}")
+        if self.chunk_cells < 1:
+            raise ConfigError(f"chunk_cells must be >= 1, got {self.chunk_cells!r}")
+        if not (self.hit_log_odds > 0 > self.miss_log_odds):
+            raise ConfigError("hit_log_odds must be > 0 and miss_log_odds < 0")
+        if not (self.min_log_odds < _logit(self.free_probability) < 0 < _logit(self.occupied_probability)
+                < self.max_log_odds):
+            raise ConfigError("need min_log_odds < logit(free_probability) < 0 < logit(occupied_probability) "
+                              "< max_log_odds")
+        if self.max_range <= 0 or self.free_space_clearing_range < 0 or self.robot_radius < 0:
+            raise ConfigError("max_range must be > 0, free_space_clearing_range and robot_radius >= 0")
+
+
+class OccupancyGrid:
+    """A growing log-odds grid; :meth:`update` folds in one scan.
+
+    The grid is the one mutable object of the global layer: it is updated in place because copying a
+    100 m x 100 m map (4 M cells) every 100 ms would cost more than the update itself.
+
+    :ivar params: the :class:`MapperParams` it was made with.
+    :ivar log_odds: float32 array (H, W) indexed ``[iy, ix]``, row 0 at the bottom; 0 means unknown.
+    """
+
+    def __init__(self, params: MapperParams | None = None) -> None:
+        self.params = params if params is not None else MapperParams()
+        self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        # World cell index of column 0 / row 0; always a multiple of chunk_cells.
+        self._ix0 = 0
+        self._iy0 = 0
+        self._occ_lo = np.float32(_logit(self.params.occupied_probability))
+        self._free_lo = np.float32(_logit(self.params.free_probability))
+        r = int(math.ceil(self.params.robot_radius / self.params.resolution))
+        dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+        keep = (dx * dx + dy * dy) * self.params.resolution**2 <= self.params.robot_radius**2
+        self._disc = (dy[keep], dx[keep])
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def resolution(self) -> float:
+        """Cell edge (m)."""
+        return self.params.resolution
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        """World (x, y) of the lower-left corner of cell [0, 0] (m)."""
+        return self._ix0 * self.params.resolution, self._iy0 * self.params.resolution
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) in cells."""
+        return self.log_odds.shape  # type: ignore[return-value]
+
+    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """Cell indices ``(iy, ix)`` (int64, (..., 2)) of world points (..., 2); not clipped."""
+        p = np.asarray(xy, dtype=np.float64)
+        ix = np.floor(p[..., 0] / self.params.resolution).astype(np.int64) - self._ix0
+        iy = np.floor(p[..., 1] / self.params.resolution).astype(np.int64) - self._iy0
+        return np.stack([iy, ix], axis=-1)
+
+    def cell_to_world(self, ij: np.ndarray) -> np.ndarray:
+        """World centres (x, y) (..., 2) of cells ``(iy, ix)`` (..., 2)."""
+        c = np.asarray(ij, dtype=np.float64)
+        res = self.params.resolution
+        return np.stack([(c[..., 1] + self._ix0 + 0.5) * res, (c[..., 0] + self._iy0 + 0.5) * res], axis=-1)
+
+    def ensure_contains(self, x_min: float, y_min: float, x_max: float, y_max: float) -> None:
+        """Grow the grid, in whole chunks, so the world box lies inside it (new cells unknown)."""
+        res, chunk = self.params.resolution, self.params.chunk_cells
+        cx0 = math.floor(math.floor(x_min / res) / chunk) * chunk
+        cy0 = math.floor(math.floor(y_min / res) / chunk) * chunk
+        cx1 = (math.floor(math.floor(x_max / res) / chunk) + 1) * chunk
+        cy1 = (math.floor(math.floor(y_max / res) / chunk) + 1) * chunk
+        h, w = self.log_odds.shape
+        if h and w:
+            cx0, cy0 = min(cx0, self._ix0), min(cy0, self._iy0)
+            cx1, cy1 = max(cx1, self._ix0 + w), max(cy1, self._iy0 + h)
+            if (cx0, cy0, cx1, cy1) == (self._ix0, self._iy0, self._ix0 + w, self._iy0 + h):
+                return
+        grown = np.zeros((cy1 - cy0, cx1 - cx0), dtype=np.float32)
+        if h and w:
+            oy, ox = self._iy0 - cy0, self._ix0 - cx0
+            grown[oy:oy + h, ox:ox + w] = self.log_odds
+        self.log_odds, self._ix0, self._iy0 = grown, cx0, cy0
+
+    # ------------------------------------------------------------------ update
+    def update(self, scan: Scan, pose: Pose2D, laser_mount: Pose2D = (0.0, 0.0, 0.0)) -> None:
+        """Fold one scan taken at robot ``pose`` (x m, y m, yaw rad, map frame) into the grid.
+
+        :param laser_mount: the laser's pose in the robot frame (x, y, yaw), REP-105 ``base_link -> laser``.
+        Readings that are NaN, ``-inf`` or below ``range_min`` carry no information and change nothing.
+        """
+        p = self.params
+        x, y, yaw = pose
+        mx, my, myaw = laser_mount
+        c, s = math.cos(yaw), math.sin(yaw)
+        sx, sy = x + c * mx - s * my, y + s * mx + c * my
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            usable = ranges >= scan.range_min  # False for NaN and -inf
+            hit = usable & (ranges <= min(scan.range_max, p.max_range))
+            no_return = usable & ~hit  # +inf, or finite beyond what we trust
+        length = np.where(hit, ranges, np.where(no_return, p.free_space_clearing_range, 0.0))
+        reach = float(length.max(initial=0.0)) + p.resolution
+        self.ensure_contains(min(sx - reach, x - p.robot_radius), min(sy - reach, y - p.robot_radius),
+                             max(sx + reach, x + p.robot_radius), max(sy + reach, y + p.robot_radius))
+        res = p.resolution
+        # Scratch window (cells) around the sensor that every sample lands in.
+        cx, cy = sx / res - self._ix0, sy / res - self._iy0
+        nr = int(math.ceil(reach / res)) + 1
+        h, w = self.log_odds.shape
+        wx0, wy0 = max(int(math.floor(cx)) - nr, 0), max(int(math.floor(cy)) - nr, 0)
+        wx1, wy1 = min(int(math.floor(cx)) + nr + 1, w), min(int(math.floor(cy)) + nr + 1, h)
+        ww = wx1 - wx0
+        window = self.log_odds[wy0:wy1, wx0:wx1]
+
+        angles = np.asarray(scan.angles, dtype=np.float64) + (yaw + myaw)
+        lcells = (length / res).astype(np.float32)
+        steps = np.arange(int(math.ceil(float(lcells.max(initial=0.0)))) + 1, dtype=np.float32)
+        t = np.minimum(steps[None, :], lcells[:, None])  # past a beam's end, samples sit on its end
+        px = (np.cos(angles).astype(np.float32)[:, None] * t) + np.float32(cx - wx0)
+        py = (np.sin(angles).astype(np.float32)[:, None] * t) + np.float32(cy - wy0)
+        flat = py.astype(np.int32) * ww + px.astype(np.int32)
+
+        crossed = np.zeros(window.size, dtype=bool)
+        crossed[flat.ravel()] = True
+        hit_flat = flat[hit, -1]
+        crossed[hit_flat] = False
+        crossed = crossed.reshape(window.shape)
+        window[crossed] = np.maximum(window[crossed] + np.float32(p.miss_log_odds), np.float32(p.min_log_odds))
+        hit_cells = np.zeros(window.size, dtype=bool)
+        hit_cells[hit_flat] = True
+        hit_cells = hit_cells.reshape(window.shape)
+        window[hit_cells] = np.minimum(window[hit_cells] + np.float32(p.hit_log_odds),
+                                       np.float32(p.max_log_odds))
+        self.clear_footprint(x, y)
+
+    def clear_footprint(self, x: float, y: float) -> None:
+        """Mark the robot's disc at (x, y) certainly free: the robot is standing there."""
+        iy, ix = self.world_to_cell(np.array([x, y]))
+        ys, xs = self._disc[0] + iy, self._disc[1] + ix
+        h, w = self.log_odds.shape
+        ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
+        self.log_odds[ys[ok], xs[ok]] = np.float32(self.params.min_log_odds)
+
+    # ------------------------------------------------------------------ views
+    def occupied_mask(self) -> np.ndarray:
+        """Bool (H, W): cells whose occupancy probability exceeds ``occupied_probability``."""
+        return self.log_odds > self._occ_lo
+
+    def free_mask(self) -> np.ndarray:
+        """Bool (H, W): cells whose occupancy probability is below ``free_probability``."""
+        return self.log_odds < self._free_lo
+
+    def states_at(self, xy: np.ndarray) -> np.ndarray:
+        """int8 (...,) -1/0/100 of the cells under world points (..., 2); outside the grid is unknown."""
+        ij = self.world_to_cell(xy)
+        h, w = self.log_odds.shape
+        ok = (ij[..., 0] >= 0) & (ij[..., 0] < h) & (ij[..., 1] >= 0) & (ij[..., 1] < w)
+        lo = np.zeros(ok.shape, dtype=np.float32)
+        lo[ok] = self.log_odds[ij[..., 0][ok], ij[..., 1][ok]]
+        return np.where(lo > self._occ_lo, OCCUPIED, np.where(lo < self._free_lo, FREE, UNKNOWN)).astype(np.int8)
+
+    def to_int8(self) -> np.ndarray:
+        """The grid as ``nav_msgs/OccupancyGrid`` data: int8 (H, W), -1 unknown, 0 free, 100 occupied."""
+        out = np.full(self.log_odds.shape, UNKNOWN, dtype=np.int8)
+        out[self.log_odds < self._free_lo] = FREE
+        out[self.log_odds > self._occ_lo] = OCCUPIED
+        return out
+
+    def to_occupancy_map(self) -> OccupancyMap:
+        """The grid as the map-file type, ready for :func:`p3dx_driver.sim.map_file.save_map`."""
+        if self.log_odds.size == 0:
+            raise ConfigError("the map is empty: no scan has been added yet")
+        ox, oy = self.origin
+        return OccupancyMap(occupancy=self.to_int8(), resolution=self.params.resolution, origin=(ox, oy, 0.0))
+
+    @classmethod
+    def from_occupancy_map(cls, occupancy_map: OccupancyMap, params: MapperParams | None = None) -> OccupancyGrid:
+        """A grid holding a loaded map: occupied at the upper clamp, free at the lower, unknown at 0.
+
+        The loaded map keeps its cells exactly, so :meth:`to_int8` gives the trinary map back. The origin
+        must lie on our chunk lattice and yaw must be 0; other maps are refused rather than resampled.
+        """
+        base = params if params is not None else MapperParams()
+        if not math.isclose(occupancy_map.resolution, base.resolution, rel_tol=1e-9):
+            raise ConfigError(f"map resolution {occupancy_map.resolution} m differs from the mapper's "
+                              f"{base.resolution} m")
+        ox, oy, oyaw = occupancy_map.origin
+        if oyaw != 0.0:
+            raise ConfigError(f"a rotated map origin (yaw {oyaw} rad) is not supported")
+        ix0, iy0 = round(ox / base.resolution), round(oy / base.resolution)
+        if not (math.isclose(ix0 * base.resolution, ox, abs_tol=1e-9) and
+                math.isclose(iy0 * base.resolution, oy, abs_tol=1e-9)):
+            raise ConfigError(f"map origin ({ox}, {oy}) is not on the {base.resolution} m cell lattice")
+        grid = cls(base)
+        h, w = occupancy_map.shape
+        grid.ensure_contains(ox, oy, ox + (w - 0.5) * base.resolution, oy + (h - 0.5) * base.resolution)
+        lo = np.where(occupancy_map.occupied_mask, base.max_log_odds,
+                      np.where(occupancy_map.free_mask, base.min_log_odds, 0.0)).astype(np.float32)
+        y0, x0 = iy0 - grid._iy0, ix0 - grid._ix0
+        grid.log_odds[y0:y0 + h, x0:x0 + w] = lo
+        return grid

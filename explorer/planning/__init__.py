@@ -1,0 +1,1 @@
+"""The GDAE global layer: POIs, node memory, IDLE scoring, grid planning, nearest frontier, Algorithm 1."""
