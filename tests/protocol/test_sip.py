@@ -237,7 +237,7 @@ def test_sip_every_byte_cut_off_point(sip: StandardSip, data: st.DataObject) -> 
     """Cut a full SIP after any byte past the sonar: present fields read back, the rest are None."""
     from dataclasses import replace
 
-    full = replace(sip, **{n: (sip.__getattribute__(n) if sip.__getattribute__(n) is not None else 7) for n in OPTIONAL})
+    full = replace(sip, **{n: 7 if getattr(sip, n) is None else getattr(sip, n) for n in OPTIONAL})
     payload = decode_frame(encode_sip(full)).payload
     base = FIXED_SIZE + 3 * len(full.sonar)
     ends = _field_end_offsets(len(full.sonar))
