@@ -155,7 +155,7 @@ class P3dxRobot:
         """SYNC0/1/2, OPEN, PULSE, CONFIG, the optional baud switch, and the first SIP."""
         self.connected = False
         self._decoder.reset()
-        self._drain(0.2)
+        self._drain(0.1)
         self.identity = self._sync()
         self.params = params_for(self.identity.robot_class, self.identity.subclass, laser_override=self._laser_override)
         self._send(cmd.open_connection())

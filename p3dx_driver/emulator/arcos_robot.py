@@ -230,6 +230,21 @@ class ArcosEmulator:
         if pressed:
             self.motors_enabled = False
 
+    def rebase_time(self, t: float) -> None:
+        """Move the emulator's time base to ``t`` without simulating the gap (a server adopting a real clock)."""
+        shift = t - self._t
+        self._t = t
+        self._last_rx += shift
+        if self._next_sip is not None:
+            self._next_sip += shift
+        if self._baud_fallback is not None:
+            self._baud_fallback = (self._baud_fallback[0], self._baud_fallback[1] + shift)
+
+    def end_session(self) -> None:
+        """The host is gone for good (a TCP client disconnected): behave as on CLOSE."""
+        self.state = SyncState.WAIT0
+        self._restore_defaults()
+
     def reset_controller(self) -> None:
         """Power-on-like reset: announce it with a 0xFF packet and drop the connection."""
         self._out += encode_frame(RESET_PACKET_TYPE)
@@ -241,8 +256,7 @@ class ArcosEmulator:
         n = command.number
         if self.state is SyncState.OPEN:
             if n == Command.CLOSE:
-                self.state = SyncState.WAIT0
-                self._restore_defaults()
+                self.end_session()
             elif n not in (Command.PULSE, Command.OPEN):
                 self._command(command)
             return

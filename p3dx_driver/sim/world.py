@@ -1,0 +1,402 @@
+"""The world model: a static map, people walking in it, and the geometric queries robots and scanners ask.
+
+One world serves the byte-level emulator and the batch training simulator, so both see the same walls
+and the same people. The world knows no robot: kinematics live elsewhere and ask :meth:`World.sweep`
+whether a move is free. A :class:`World` is immutable; :meth:`World.step` returns the world ``dt`` later,
+which keeps lockstep runs reproducible (a world is a value, and the same seed gives the same run).
+
+Conventions: SI units, world frame (REP-103). Grid cells outside the map count as free, as in the ray
+caster; every map this stack builds or ships has an obstacle frame, so a robot never gets there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt, label
+
+from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
+from p3dx_driver.sim.raycast import RayField, cast
+
+#: The seed of :func:`default_world`: a small office, the embedded world every tool can start from.
+DEFAULT_SEED = 3
+#: Person disc radius (m), roughly shoulder half-width.
+PERSON_RADIUS = 0.25
+
+
+@dataclass(frozen=True, eq=False)
+class Person:
+    """A disc walking back and forth along a polyline at constant speed.
+
+    Position is a pure function of time, so stepping a world by many small or one large ``dt`` agrees.
+
+    :ivar path: waypoints (K >= 2, 2) in metres; the walker goes first to last and back.
+    :ivar speed: m/s along the path.
+    :ivar radius: disc radius (m).
+    :ivar phase: arc length (m) already walked at time 0, on the out-and-back loop of length 2 L.
+    """
+
+    path: np.ndarray
+    speed: float
+    radius: float = PERSON_RADIUS
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        path = np.array(self.path, dtype=np.float64, copy=True)
+        if path.ndim != 2 or path.shape[0] < 2 or path.shape[1] != 2:
+            raise ValueError(f"path must be (K >= 2, 2) waypoints, got shape {path.shape}")
+        if self.speed < 0 or self.radius <= 0:
+            raise ValueError("speed must be >= 0 and radius > 0")
+        path.setflags(write=False)
+        object.__setattr__(self, "path", path)
+
+    def position(self, t: float) -> np.ndarray:
+        """Centre (x, y) in metres at world time ``t`` (s)."""
+        seg = np.hypot(*np.diff(self.path, axis=0).T)
+        length = float(seg.sum())
+        if length == 0:
+            return self.path[0].copy()
+        s = (self.phase + self.speed * t) % (2 * length)
+        s = 2 * length - s if s > length else s
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        k = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+        f = (s - cum[k]) / seg[k] if seg[k] > 0 else 0.0
+        return self.path[k] + f * (self.path[k + 1] - self.path[k])
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """Static map plus moving discs at one instant.
+
+    :ivar static_map: the occupancy map (unknown cells count as free).
+    :ivar field: the ray caster's precomputed field for ``static_map``.
+    :ivar people: moving obstacles.
+    :ivar time: world time (s) of this snapshot.
+    """
+
+    static_map: OccupancyMap
+    field: RayField
+    people: tuple[Person, ...] = ()
+    time: float = 0.0
+
+    @classmethod
+    def from_map(cls, occupancy_map: OccupancyMap, people: tuple[Person, ...] = ()) -> World:
+        """Wrap a loaded or generated map; builds the distance field once."""
+        return cls(occupancy_map, RayField.from_map(occupancy_map), tuple(people), 0.0)
+
+    def step(self, dt: float) -> World:
+        """The same world ``dt`` seconds later (only the people move)."""
+        return replace(self, time=self.time + float(dt))
+
+    @property
+    def people_xy(self) -> np.ndarray:
+        """(K, 2) centres of the people now."""
+        if not self.people:
+            return np.zeros((0, 2))
+        return np.stack([p.position(self.time) for p in self.people])
+
+    @property
+    def people_radius(self) -> np.ndarray:
+        """(K,) radii of the people."""
+        return np.array([p.radius for p in self.people], dtype=np.float64)
+
+    def ranges(
+        self,
+        poses: np.ndarray,
+        beam_angles: np.ndarray,
+        max_range: float,
+        *,
+        miss: float = np.inf,
+        dynamic: bool = True,
+    ) -> np.ndarray:
+        """What a scanner at each pose sees: ranges (m, float32) of shape (N, B), or (B,) for one pose.
+
+        :param poses: sensor poses (x, y, yaw) in the world, (N, 3) or (3,).
+        :param beam_angles: beam directions in the sensor frame (rad, CCW), (B,).
+        :param miss: value for beams that meet nothing within ``max_range``.
+        :param dynamic: include the people.
+        """
+        pose = np.asarray(poses, dtype=np.float64)
+        single = pose.ndim == 1
+        pose = pose.reshape(-1, 3)
+        theta = pose[:, 2:3] + np.asarray(beam_angles, dtype=np.float64)[None, :]
+        out = cast(self.field, pose[:, :2], theta, max_range, miss=miss)
+        if dynamic and self.people:
+            t_disc = _ray_disc_hits(pose[:, :2], theta, self.people_xy, self.people_radius)
+            closer = t_disc <= min(float(max_range), float(np.nanmin([miss, np.inf])))
+            closer &= ~(t_disc >= out)
+            out = np.where(closer, t_disc.astype(np.float32), out)
+        return out[0] if single else out
+
+    def collides(self, xy: np.ndarray, radius: float, *, dynamic: bool = True) -> np.ndarray:
+        """Bool (...,): does a disc of ``radius`` (m) centred at ``xy`` (..., 2) touch a wall or a person.
+
+        Exact against the grid's cell squares (touching counts).
+        """
+        p = np.asarray(xy, dtype=np.float64)
+        flat = p.reshape(-1, 2)
+        hit = _disc_hits_cells(self.static_map, self.field, flat, float(radius))
+        if dynamic and self.people:
+            gap = np.hypot(*(flat[:, None, :] - self.people_xy[None, :, :]).transpose(2, 0, 1))
+            hit |= (gap <= radius + self.people_radius[None, :]).any(axis=1)
+        return hit.reshape(p.shape[:-1])
+
+    def sweep(self, from_xy: np.ndarray, to_xy: np.ndarray, radius: float, *, dynamic: bool = True) -> np.ndarray:
+        """Fraction (...,) in [0, 1] of the straight move ``from_xy -> to_xy`` a disc can make before contact.
+
+        1.0 means the whole move is free; 0.0 means the start already touches something. The disc is
+        tested at sub-cell spacing (at most a quarter cell, and at most half the radius), so it cannot
+        jump across a one-cell wall; the fraction returned is that of the last free sample.
+        """
+        a = np.asarray(from_xy, dtype=np.float64)
+        b = np.broadcast_to(np.asarray(to_xy, dtype=np.float64), a.shape)
+        a2, b2 = a.reshape(-1, 2), b.reshape(-1, 2)
+        spacing = self.static_map.resolution / 4
+        if radius > 0:
+            spacing = min(spacing, radius / 2)
+        longest = float(np.hypot(*(b2 - a2).T).max()) if a2.size else 0.0
+        n = max(2, math.ceil(longest / spacing) + 1)
+        f = np.linspace(0.0, 1.0, n)
+        samples = a2[:, None, :] + f[None, :, None] * (b2 - a2)[:, None, :]
+        blocked = self.collides(samples, radius, dynamic=dynamic)
+        first = np.argmax(blocked, axis=1)
+        fraction = np.where(blocked.any(axis=1), f[np.maximum(first - 1, 0)], 1.0)
+        fraction[blocked[:, 0]] = 0.0
+        return fraction.reshape(a.shape[:-1])
+
+    def traversable(self, radius: float) -> np.ndarray:
+        """Bool (H, W): cells whose centre a disc of ``radius`` (m) can occupy without touching a wall."""
+        return centre_clearance(self.static_map.occupied_mask) * self.static_map.resolution > radius
+
+
+def centre_clearance(occupied: np.ndarray) -> np.ndarray:
+    """Exact distance (cells) from each cell centre to the nearest occupied cell *square*.
+
+    The closest point of a square to a cell centre always lies on the half-cell lattice (centres, edge
+    midpoints, corners), so an EDT on that lattice, with each occupied square as its 3x3 lattice block,
+    is exact. ``inf`` everywhere when nothing is occupied.
+    """
+    h, w = occupied.shape
+    if not occupied.any():
+        return np.full((h, w), np.inf)
+    lattice = np.zeros((2 * h + 1, 2 * w + 1), dtype=bool)
+    iy, ix = np.nonzero(occupied)
+    for oy in range(3):
+        for ox in range(3):
+            lattice[2 * iy + oy, 2 * ix + ox] = True
+    return distance_transform_edt(~lattice)[1::2, 1::2] / 2.0
+
+
+def _disc_hits_cells(grid: OccupancyMap, field: RayField, xy: np.ndarray, radius: float) -> np.ndarray:
+    """Exact disc-versus-occupied-squares test; cells far from walls are cleared by the field's bound."""
+    res = grid.resolution
+    cells = grid.world_to_cell(xy)
+    inside = grid.in_bounds(cells)
+    hit = np.zeros(len(xy), dtype=bool)
+    safe = np.zeros(len(xy), dtype=bool)
+    ij = cells[inside]
+    safe[inside] = field.clearance[ij[:, 0], ij[:, 1]] * res > radius
+    near = np.flatnonzero(~safe)
+    if near.size == 0:
+        return hit
+    k = math.ceil(radius / res) + 1
+    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
+    cand = cells[near][:, None, :] + np.stack([oy.ravel(), ox.ravel()], axis=-1)[None, :, :]
+    valid = grid.in_bounds(cand)
+    cy = np.clip(cand[..., 0], 0, grid.shape[0] - 1)
+    cx = np.clip(cand[..., 1], 0, grid.shape[1] - 1)
+    occupied = valid & grid.occupied_mask[cy, cx]
+    centre = grid.cell_to_world(cand)
+    gap = np.abs(xy[near][:, None, :] - centre) - res / 2
+    dist = np.hypot(np.maximum(gap[..., 0], 0), np.maximum(gap[..., 1], 0))
+    hit[near] = (occupied & (dist <= radius)).any(axis=1)
+    return hit
+
+
+def _ray_disc_hits(origins: np.ndarray, theta: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(N, B) distance along each ray to the first disc it meets (0 if it starts inside one), else inf."""
+    d = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # (N, B, 2)
+    m = origins[:, None, :] - centres[None, :, :]  # (N, K, 2)
+    b = np.einsum("nbi,nki->nbk", d, m)
+    c = (m**2).sum(-1)[:, None, :] - radii[None, None, :] ** 2  # (N, 1, K)
+    disc = b * b - c
+    root = np.sqrt(np.maximum(disc, 0))
+    near, far = -b - root, -b + root
+    t = np.where(c <= 0, 0.0, near)
+    ok = (disc >= 0) & (far >= 0) & (t >= 0)
+    return np.where(ok, t, np.inf).min(axis=-1)
+
+
+def generate_world(
+    seed: int,
+    *,
+    size_m: tuple[float, float] = (12.0, 10.0),
+    resolution: float = 0.05,
+    n_clutter: int = 8,
+    n_people: int = 3,
+    robot_radius: float = 0.3,
+) -> World:
+    """A procedural office: rooms split by walls with doors, corridors, clutter, people; deterministic.
+
+    ``size_m`` is the free interior; a 1 m solid frame surrounds it. Doors are 0.9-1.2 m wide, corridors
+    1.6-2.0 m, walls 0.1 m. Every cell a disc of ``robot_radius`` fits on is reachable from every other
+    such cell (4-connected), which the generator guarantees by construction and checks at the end.
+    """
+    rng = np.random.default_rng(seed)
+    cells = lambda m: int(round(m / resolution))  # noqa: E731  metres -> cells
+    border = cells(1.0)
+    w_in, h_in = cells(size_m[0]), cells(size_m[1])
+    occ = np.ones((h_in + 2 * border, w_in + 2 * border), dtype=bool)
+    occ[border:-border, border:-border] = False
+    keepout = np.zeros_like(occ)
+    plan = _Planner(rng, occ, keepout, cells)
+    plan.split((border, border, border + w_in, border + h_in))
+
+    for _ in range(n_clutter * 4):
+        if n_clutter <= 0:
+            break
+        if plan.place_clutter(robot_radius):
+            n_clutter -= 1
+    occ = _keep_largest_component(occ, resolution, robot_radius)
+    grid = np.where(occ, OCCUPIED, FREE).astype(np.int8)
+    ox = oy = -border * resolution
+    world = World.from_map(OccupancyMap(grid, resolution, (ox, oy, 0.0)))
+    return replace(world, people=_walkers(rng, world, n_people))
+
+
+def default_world() -> World:
+    """The embedded default world: :func:`generate_world` at :data:`DEFAULT_SEED`."""
+    return generate_world(DEFAULT_SEED)
+
+
+class _Planner:
+    """Binary space partition of the interior into rooms; each cut wall gets a door (or two, via a corridor).
+
+    Doors leave keep-out zones that later walls and clutter avoid, so a door is never blocked: each cut
+    joins two connected halves through a door, hence the whole plan is connected.
+    """
+
+    def __init__(self, rng: np.random.Generator, occ: np.ndarray, keepout: np.ndarray, cells) -> None:
+        self.rng, self.occ, self.keepout, self.cells = rng, occ, keepout, cells
+        self.wall = cells(0.1)
+        self.min_room = cells(2.4)
+
+    def split(self, region: tuple[int, int, int, int]) -> None:
+        x0, y0, x1, y1 = region
+        w, h = x1 - x0, y1 - y0
+        vertical = w >= h  # cut across the longer side
+        span = w if vertical else h
+        corridor = self.cells(self.rng.uniform(1.6, 2.0)) if span > 3 * self.min_room else 0
+        gap = corridor + self.wall if corridor else 0
+        lo = self.min_room
+        hi = span - self.min_room - self.wall - gap
+        if hi < lo or self.rng.random() < 0.15 * (span < 2.5 * self.min_room):
+            return
+        for _ in range(12):
+            at = int(self.rng.integers(lo, hi + 1))
+            walls = [at] + ([at + self.wall + corridor] if corridor else [])
+            rects = [self._wall_rect(region, vertical, a) for a in walls]
+            if not any(self.keepout[r].any() for r in rects):
+                break
+        else:
+            return
+        for rect in rects:
+            self.occ[rect] = True
+            self._door(region, vertical, rect)
+        first = walls[0]
+        after = walls[-1] + self.wall
+        if vertical:
+            self.split((x0, y0, x0 + first, y1))
+            self.split((x0 + after, y0, x1, y1))
+        else:
+            self.split((x0, y0, x1, y0 + first))
+            self.split((x0, y0 + after, x1, y1))
+
+    def _wall_rect(self, region, vertical: bool, at: int) -> tuple[slice, slice]:
+        x0, y0, x1, y1 = region
+        if vertical:
+            return slice(y0, y1), slice(x0 + at, x0 + at + self.wall)
+        return slice(y0 + at, y0 + at + self.wall), slice(x0, x1)
+
+    def _door(self, region, vertical: bool, rect: tuple[slice, slice]) -> None:
+        x0, y0, x1, y1 = region
+        length = (y1 - y0) if vertical else (x1 - x0)
+        door = self.cells(self.rng.uniform(0.9, 1.2))
+        margin = self.cells(0.3)
+        start = int(self.rng.integers(margin, max(margin, length - door - margin) + 1))
+        approach = self.cells(0.8)
+        along = self.cells(0.2)
+        if vertical:
+            ys = slice(y0 + start, y0 + start + door)
+            self.occ[ys, rect[1]] = False
+            self.keepout[
+                max(ys.start - along, 0) : ys.stop + along,
+                max(rect[1].start - approach, 0) : rect[1].stop + approach,
+            ] = True
+        else:
+            xs = slice(x0 + start, x0 + start + door)
+            self.occ[rect[0], xs] = False
+            self.keepout[
+                max(rect[0].start - approach, 0) : rect[0].stop + approach,
+                max(xs.start - along, 0) : xs.stop + along,
+            ] = True
+
+    def place_clutter(self, robot_radius: float) -> bool:
+        """Drop one box (0.3-0.8 m) where it blocks no door and splits no free space; False if refused."""
+        h, w = self.occ.shape
+        bw, bh = (self.cells(self.rng.uniform(0.3, 0.8)) for _ in range(2))
+        x = int(self.rng.integers(0, w - bw))
+        y = int(self.rng.integers(0, h - bh))
+        box = (slice(y, y + bh), slice(x, x + bw))
+        if self.keepout[box].any() or self.occ[box].all():
+            return False
+        trial = self.occ.copy()
+        trial[box] = True
+        res = 1.0 / self.cells(1.0)
+        if _n_components(trial, res, robot_radius) > _n_components(self.occ, res, robot_radius):
+            return False
+        self.occ[box] = True
+        return True
+
+
+def _components(occ: np.ndarray, resolution: float, radius: float) -> tuple[np.ndarray, int]:
+    fits = centre_clearance(occ) * resolution > radius
+    return label(fits)  # 4-connected
+
+
+def _n_components(occ: np.ndarray, resolution: float, radius: float) -> int:
+    return int(_components(occ, resolution, radius)[1])
+
+
+def _keep_largest_component(occ: np.ndarray, resolution: float, radius: float) -> np.ndarray:
+    """Fill the traversable cells of all but the largest component (a guard; the planner avoids them)."""
+    labels, n = _components(occ, resolution, radius)
+    if n <= 1:
+        return occ
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    out = occ.copy()
+    out[(labels > 0) & (labels != int(np.argmax(sizes)))] = True
+    return out
+
+
+def _walkers(rng: np.random.Generator, world: World, n: int) -> tuple[Person, ...]:
+    """People on straight out-and-back paths of 1-6 m through free space, 0.4-1.2 m/s."""
+    fits = np.argwhere(world.traversable(PERSON_RADIUS + 0.1))
+    people: list[Person] = []
+    for _ in range(50 * n):
+        if len(people) >= n or fits.size == 0:
+            break
+        start = world.static_map.cell_to_world(fits[rng.integers(len(fits))])
+        heading = rng.uniform(-np.pi, np.pi)
+        length = rng.uniform(1.0, 6.0)
+        end = start + length * np.array([np.cos(heading), np.sin(heading)])
+        free = float(world.sweep(start, end, PERSON_RADIUS, dynamic=False))
+        if free * length < 1.0:
+            continue
+        end = start + (free * length - 0.05) * np.array([np.cos(heading), np.sin(heading)])
+        speed = rng.uniform(0.4, 1.2)
+        people.append(Person(np.stack([start, end]), speed, PERSON_RADIUS, rng.uniform(0, 2 * length)))
+    return tuple(people)
