@@ -125,8 +125,7 @@ class World:
         out = cast(self.field, pose[:, :2], theta, max_range, miss=miss)
         if dynamic and self.people:
             t_disc = _ray_disc_hits(pose[:, :2], theta, self.people_xy, self.people_radius)
-            closer = t_disc <= min(float(max_range), float(np.nanmin([miss, np.inf])))
-            closer &= ~(t_disc >= out)
+            closer = (t_disc <= max_range) & ((t_disc < out) | (out == np.float32(miss)))
             out = np.where(closer, t_disc.astype(np.float32), out)
         return out[0] if single else out
 
@@ -245,21 +244,14 @@ def generate_world(
     such cell (4-connected), which the generator guarantees by construction and checks at the end.
     """
     rng = np.random.default_rng(seed)
-    cells = lambda m: int(round(m / resolution))  # noqa: E731  metres -> cells
-    border = cells(1.0)
-    w_in, h_in = cells(size_m[0]), cells(size_m[1])
+    border = _cells(1.0, resolution)
+    w_in, h_in = _cells(size_m[0], resolution), _cells(size_m[1], resolution)
     occ = np.ones((h_in + 2 * border, w_in + 2 * border), dtype=bool)
     occ[border:-border, border:-border] = False
-    keepout = np.zeros_like(occ)
-    plan = _Planner(rng, occ, keepout, cells)
+    plan = _Planner(rng, occ, resolution)
     plan.split((border, border, border + w_in, border + h_in))
-
-    for _ in range(n_clutter * 4):
-        if n_clutter <= 0:
-            break
-        if plan.place_clutter(robot_radius):
-            n_clutter -= 1
-    occ = _keep_largest_component(occ, resolution, robot_radius)
+    plan.clutter(n_clutter, robot_radius)
+    occ = _keep_largest_component(plan.occ, resolution, robot_radius)
     grid = np.where(occ, OCCUPIED, FREE).astype(np.int8)
     ox = oy = -border * resolution
     world = World.from_map(OccupancyMap(grid, resolution, (ox, oy, 0.0)))
@@ -271,6 +263,10 @@ def default_world() -> World:
     return generate_world(DEFAULT_SEED)
 
 
+def _cells(metres: float, resolution: float) -> int:
+    return int(round(metres / resolution))
+
+
 class _Planner:
     """Binary space partition of the interior into rooms; each cut wall gets a door (or two, via a corridor).
 
@@ -278,21 +274,23 @@ class _Planner:
     joins two connected halves through a door, hence the whole plan is connected.
     """
 
-    def __init__(self, rng: np.random.Generator, occ: np.ndarray, keepout: np.ndarray, cells) -> None:
-        self.rng, self.occ, self.keepout, self.cells = rng, occ, keepout, cells
-        self.wall = cells(0.1)
-        self.min_room = cells(2.4)
+    def __init__(self, rng: np.random.Generator, occ: np.ndarray, resolution: float) -> None:
+        self.rng, self.occ, self.resolution = rng, occ, resolution
+        self.keepout = np.zeros_like(occ)
+        self.wall = self.cells(0.1)
+        self.min_room = self.cells(2.4)
+
+    def cells(self, metres: float) -> int:
+        return _cells(metres, self.resolution)
 
     def split(self, region: tuple[int, int, int, int]) -> None:
         x0, y0, x1, y1 = region
-        w, h = x1 - x0, y1 - y0
-        vertical = w >= h  # cut across the longer side
-        span = w if vertical else h
+        vertical = (x1 - x0) >= (y1 - y0)  # cut across the longer side
+        span = (x1 - x0) if vertical else (y1 - y0)
         corridor = self.cells(self.rng.uniform(1.6, 2.0)) if span > 3 * self.min_room else 0
-        gap = corridor + self.wall if corridor else 0
         lo = self.min_room
-        hi = span - self.min_room - self.wall - gap
-        if hi < lo or self.rng.random() < 0.15 * (span < 2.5 * self.min_room):
+        hi = span - self.min_room - self.wall - (corridor + self.wall if corridor else 0)
+        if hi < lo or (span < 2.5 * self.min_room and self.rng.random() < 0.15):
             return
         for _ in range(12):
             at = int(self.rng.integers(lo, hi + 1))
@@ -305,8 +303,7 @@ class _Planner:
         for rect in rects:
             self.occ[rect] = True
             self._door(region, vertical, rect)
-        first = walls[0]
-        after = walls[-1] + self.wall
+        first, after = walls[0], walls[-1] + self.wall
         if vertical:
             self.split((x0, y0, x0 + first, y1))
             self.split((x0 + after, y0, x1, y1))
@@ -314,51 +311,45 @@ class _Planner:
             self.split((x0, y0, x1, y0 + first))
             self.split((x0, y0 + after, x1, y1))
 
-    def _wall_rect(self, region, vertical: bool, at: int) -> tuple[slice, slice]:
+    def _wall_rect(self, region: tuple[int, int, int, int], vertical: bool, at: int) -> tuple[slice, slice]:
         x0, y0, x1, y1 = region
         if vertical:
             return slice(y0, y1), slice(x0 + at, x0 + at + self.wall)
         return slice(y0 + at, y0 + at + self.wall), slice(x0, x1)
 
-    def _door(self, region, vertical: bool, rect: tuple[slice, slice]) -> None:
+    def _door(self, region: tuple[int, int, int, int], vertical: bool, rect: tuple[slice, slice]) -> None:
+        """Open a 0.9-1.2 m door in a wall and reserve 0.8 m in front of and behind it."""
         x0, y0, x1, y1 = region
         length = (y1 - y0) if vertical else (x1 - x0)
-        door = self.cells(self.rng.uniform(0.9, 1.2))
-        margin = self.cells(0.3)
+        door, margin = self.cells(self.rng.uniform(0.9, 1.2)), self.cells(0.3)
         start = int(self.rng.integers(margin, max(margin, length - door - margin) + 1))
-        approach = self.cells(0.8)
-        along = self.cells(0.2)
+        approach, along = self.cells(0.8), self.cells(0.2)
         if vertical:
-            ys = slice(y0 + start, y0 + start + door)
-            self.occ[ys, rect[1]] = False
-            self.keepout[
-                max(ys.start - along, 0) : ys.stop + along,
-                max(rect[1].start - approach, 0) : rect[1].stop + approach,
-            ] = True
+            ys, xs = slice(y0 + start, y0 + start + door), rect[1]
+            self.occ[ys, xs] = False
+            self.keepout[max(ys.start - along, 0) : ys.stop + along, max(xs.start - approach, 0) : xs.stop + approach] = True
         else:
-            xs = slice(x0 + start, x0 + start + door)
-            self.occ[rect[0], xs] = False
-            self.keepout[
-                max(rect[0].start - approach, 0) : rect[0].stop + approach,
-                max(xs.start - along, 0) : xs.stop + along,
-            ] = True
+            ys, xs = rect[0], slice(x0 + start, x0 + start + door)
+            self.occ[ys, xs] = False
+            self.keepout[max(ys.start - approach, 0) : ys.stop + approach, max(xs.start - along, 0) : xs.stop + along] = True
 
-    def place_clutter(self, robot_radius: float) -> bool:
-        """Drop one box (0.3-0.8 m) where it blocks no door and splits no free space; False if refused."""
+    def clutter(self, count: int, robot_radius: float) -> None:
+        """Drop up to ``count`` boxes (0.3-0.8 m) where they block no door and cut off no free space."""
         h, w = self.occ.shape
-        bw, bh = (self.cells(self.rng.uniform(0.3, 0.8)) for _ in range(2))
-        x = int(self.rng.integers(0, w - bw))
-        y = int(self.rng.integers(0, h - bh))
-        box = (slice(y, y + bh), slice(x, x + bw))
-        if self.keepout[box].any() or self.occ[box].all():
-            return False
-        trial = self.occ.copy()
-        trial[box] = True
-        res = 1.0 / self.cells(1.0)
-        if _n_components(trial, res, robot_radius) > _n_components(self.occ, res, robot_radius):
-            return False
-        self.occ[box] = True
-        return True
+        pieces = _n_components(self.occ, self.resolution, robot_radius)
+        for _ in range(3 * count):
+            if count <= 0:
+                return
+            bw, bh = self.cells(self.rng.uniform(0.3, 0.8)), self.cells(self.rng.uniform(0.3, 0.8))
+            x, y = int(self.rng.integers(0, w - bw)), int(self.rng.integers(0, h - bh))
+            box = (slice(y, y + bh), slice(x, x + bw))
+            if self.keepout[box].any() or self.occ[box].all():
+                continue
+            trial = self.occ.copy()
+            trial[box] = True
+            if _n_components(trial, self.resolution, robot_radius) <= pieces:
+                self.occ = trial
+                count -= 1
 
 
 def _components(occ: np.ndarray, resolution: float, radius: float) -> tuple[np.ndarray, int]:
