@@ -116,6 +116,8 @@ class P3dxRobot:
         self.lost = False
         self.reconnects = 0
         self.sips_received = 0
+        self.malformed_sips = 0
+        self.last_malformed = ""
         self._first_sip_time: float | None = None
         self._unwrap = PositionUnwrapper()
         self._origin = (0, 0)
@@ -166,7 +168,11 @@ class P3dxRobot:
         if self.config is None:
             log.warning("no CONFIG packet from %s within %.1f s; using parameter-file limits", self.link.url, CONFIG_TIMEOUT_S)
         self._maybe_switch_baud()
-        if self.state is None and self._wait_for(lambda f: f.type & 0xF0 == 0x30, 1.0) is None:
+        if self.state is None:
+            self._wait_for(lambda f: self.state is not None, 1.0)
+        if self.state is None:
+            if self.malformed_sips:
+                raise HandshakeError(f"{self.link.url} sends malformed SIPs: {self.last_malformed}", stage="sip")
             raise HandshakeError(f"{self.link.url} opened the connection but sends no SIPs", stage="sip")
         self.connected = True
         self.lost = False
@@ -186,6 +192,7 @@ class P3dxRobot:
                 self._send(cmd.enable_motors(False))
                 self._pump(0.1)
                 self._send(cmd.close_connection())
+                self._pump(0.05)  # let CLOSE leave the UART before the port goes (ARIA waits a whole second)
             except LinkError as exc:
                 log.warning("could not send the stop sequence: %s", exc)
         self.connected = False
@@ -203,21 +210,24 @@ class P3dxRobot:
             self._try_reconnect()
         deadline = self.clock.now() + (self.lost_link_timeout_s if timeout is None else timeout)
         count = self.sips_received
-        while self.sips_received == count:
+        while True:
+            if not self.lost:
+                self._keepalive()
+                wait = min(deadline, self._last_sip_time + self.lost_link_timeout_s) - self.clock.now()
+                try:
+                    self._pump(max(0.0, wait) + 1e-6)
+                except LinkError as exc:
+                    self._mark_lost(str(exc))
+            if self.sips_received != count:
+                break
             now = self.clock.now()
-            if now - self._last_sip_time > self.lost_link_timeout_s:
+            if self.lost or now - self._last_sip_time > self.lost_link_timeout_s:
                 self._mark_lost(f"no SIP from {self.link.url} for {now - self._last_sip_time:.2f} s")
                 self._try_reconnect()
                 deadline = self.clock.now() + self.lost_link_timeout_s
                 count = self.sips_received
-                continue
-            if now >= deadline:
+            elif now >= deadline:
                 raise ConnectionLost(f"no SIP within {timeout} s")
-            self._keepalive()
-            try:
-                self._pump(min(deadline, self._last_sip_time + self.lost_link_timeout_s) - now + 1e-6)
-            except LinkError as exc:
-                self._mark_lost(str(exc))
         assert self.state is not None
         return self.state
 
@@ -324,6 +334,8 @@ class P3dxRobot:
             try:
                 sip = parse_sip(frame.type, frame.payload)
             except PacketError as exc:
+                self.malformed_sips += 1
+                self.last_malformed = str(exc)
                 log.warning("dropped a malformed SIP: %s", exc)
                 return
             self._on_sip(sip)
@@ -387,8 +399,9 @@ class P3dxRobot:
                                                "(wrong device or baud rate?)", stage=f"sync{step}")
                     raise HandshakeError(f"no answer from {self.link.url} to SYNC{step} after {silences} tries "
                                          "(robot off, wrong port, or not a Pioneer?)", stage=f"sync{step}")
-                # A robot left synced or open by a dead client ignores SYNC0: CLOSE puts it back to waiting.
-                self._send(cmd.close_connection())
+                # A robot left synced or open by a dead client ignores SYNC0, maybe at another baud rate:
+                # CLOSE at every rate (as ARIA does) puts it back to waiting at its power-up rate.
+                self._close_at_every_baud()
                 self._drain(0.1)
                 step = 0
                 continue
@@ -409,6 +422,17 @@ class P3dxRobot:
                 self._send(cmd.close_connection())
             self._drain(0.2)
             step = 0
+
+    def _close_at_every_baud(self) -> None:
+        if not self.link.is_serial:
+            self._send(cmd.close_connection())
+            return
+        home = self.link.baudrate
+        for baud in (9600, 38400, 115200, 19200, 57600):
+            self.link.set_baudrate(baud)
+            self._send(cmd.close_connection())
+            self.clock.sleep(0.003)
+        self.link.set_baudrate(home)
 
     def _request_config(self) -> ConfigPacket | None:
         deadline = self.clock.now() + CONFIG_TIMEOUT_S

@@ -86,3 +86,7 @@ def drive(port: str = typer.Option(..., "--port", help=PORT_HELP),
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()

@@ -90,6 +90,8 @@ class EmulatorConfig:
     seed: int = 0
     #: CONFIG AutoBaud: 2 lets clients switch baud with HOSTBAUD.
     auto_baud: int = 2
+    #: False emulates a controller that advertises AutoBaud but never changes rate (tests the fallback).
+    honour_hostbaud: bool = True
     initial_baud: int = 9600
 
 
@@ -241,8 +243,10 @@ class ArcosEmulator:
             self._baud_fallback = (self._baud_fallback[0], self._baud_fallback[1] + shift)
 
     def end_session(self) -> None:
-        """The host is gone for good (a TCP client disconnected): behave as on CLOSE."""
+        """CLOSE, or the host is gone for good (a TCP client disconnected): back to waiting at the FLASH baud."""
         self.state = SyncState.WAIT0
+        self.baud = self.config.initial_baud
+        self._baud_fallback = None
         self._restore_defaults()
 
     def reset_controller(self) -> None:
@@ -341,7 +345,7 @@ class ArcosEmulator:
             self.bumpstall = a
         elif n == Command.HOSTBAUD:
             rates = {v: k for k, v in cmd.HOSTBAUD_INDEX.items()}
-            if a in rates and self.config.auto_baud:
+            if a in rates and self.config.auto_baud and self.config.honour_hostbaud:
                 self._baud_fallback = (self.baud, self._t + BAUD_FALLBACK_S)
                 self.baud = rates[a]
         else:

@@ -56,3 +56,7 @@ def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()
