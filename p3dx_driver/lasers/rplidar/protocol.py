@@ -396,12 +396,13 @@ def express_samples(capsule: Capsule, following: Capsule) -> tuple[np.ndarray, n
     i = np.arange(32)
     raw = a0 + i * delta / 32.0
     angle = (raw - capsule.offsets_q3 / 8.0) % 360.0
-    wrapped = np.floor((raw + delta / 32.0) / 360.0) > np.floor(raw / 360.0)
+    new_scan = np.floor(raw / 360.0) > np.floor((raw - delta / 32.0) / 360.0)
     distance = (capsule.distances_q2 >> 2).astype(np.float64)
-    return angle, distance, np.concatenate([[False], wrapped[:-1]])
+    return angle, distance, new_scan
 
 
 # ---------------------------------------------------------------------------------------------- stream
+_KNOWN_TYPES = frozenset(int(t) for t in AnswerType)
 Answer = Descriptor | DeviceInfo | DeviceHealth | SampleRate | RawAnswer | NodeBatch | Capsule
 
 
@@ -437,7 +438,7 @@ class ResponseDecoder:
             if len(buf) < DESCRIPTOR_LEN:
                 return False
             desc = Descriptor.decode(bytes(buf[:DESCRIPTOR_LEN]))
-            if 0 < desc.length <= 1024:
+            if 0 < desc.length <= 1024 and desc.data_type in _KNOWN_TYPES:
                 del buf[:DESCRIPTOR_LEN]
                 self._current = desc
                 out.append(desc)
@@ -452,19 +453,28 @@ class ResponseDecoder:
                 self._drop(len(buf) - keep)
                 return False
             self._drop(at)
-            return at > 0 or len(buf) >= DESCRIPTOR_LEN
+            return True
+        if desc.multi:
+            # A scan stream restarted mid-packet: a known descriptor further on wins over the weak
+            # node check bits, and the torn packet before it is dropped.
+            limit = _next_descriptor(buf)
+            if limit < desc.length:
+                if limit == len(buf):
+                    return False
+                self._drop(limit)
+                return True
+            if desc.data_type == AnswerType.MEASUREMENT and desc.length == NODE_LEN:
+                return self._nodes(out, limit)
+            if desc.data_type == AnswerType.MEASUREMENT_CAPSULED and desc.length == CAPSULE_LEN:
+                try:
+                    out.append(Capsule.decode(bytes(buf[:CAPSULE_LEN])))
+                except PacketError:
+                    self._drop(1)
+                    return True
+                del buf[:CAPSULE_LEN]
+                return True
         if len(buf) < desc.length:
             return False
-        if desc.data_type == AnswerType.MEASUREMENT and desc.length == NODE_LEN:
-            return self._nodes(out)
-        if desc.data_type == AnswerType.MEASUREMENT_CAPSULED and desc.length == CAPSULE_LEN:
-            try:
-                out.append(Capsule.decode(bytes(buf[:CAPSULE_LEN])))
-            except PacketError:
-                self._drop(1)
-                return True
-            del buf[:CAPSULE_LEN]
-            return True
         raw = bytes(buf[: desc.length])
         del buf[: desc.length]
         if not desc.multi:
@@ -472,10 +482,10 @@ class ResponseDecoder:
         out.append(_single_answer(desc.data_type, raw))
         return True
 
-    def _nodes(self, out: list[Answer]) -> bool:
-        """Decode the longest run of valid nodes at once; drop one byte at the first bad one."""
+    def _nodes(self, out: list[Answer], limit: int) -> bool:
+        """Decode the longest run of valid nodes before ``limit`` at once; drop one byte at a bad one."""
         buf = self._buf
-        n = len(buf) // NODE_LEN
+        n = limit // NODE_LEN
         arr = np.frombuffer(bytes(buf[: n * NODE_LEN]), dtype=np.uint8).reshape(n, NODE_LEN)
         ok = (((arr[:, 0] ^ (arr[:, 0] >> 1)) & 1) == 1) & ((arr[:, 1] & 1) == 1)
         good = n if ok.all() else int(np.argmin(ok))
@@ -491,10 +501,17 @@ class ResponseDecoder:
             )
             del buf[: good * NODE_LEN]
             return True
-        if buf[:2] == DESCRIPTOR_SYNC:
-            return True
         self._drop(1)
         return True
+
+
+_DESCRIPTOR_BYTES = tuple(d.encode() for d in DESCRIPTORS.values())
+
+
+def _next_descriptor(buf: bytearray) -> int:
+    """Offset of the first complete known descriptor in ``buf`` (``len(buf)`` if none)."""
+    hits = [at for at in (buf.find(d) for d in _DESCRIPTOR_BYTES) if at >= 0]
+    return min(hits, default=len(buf))
 
 
 def _single_answer(data_type: int, raw: bytes) -> Answer:

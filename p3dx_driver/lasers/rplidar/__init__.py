@@ -1,0 +1,1 @@
+"""Slamtec RPLIDAR: wire protocol codecs (the serial client builds on them)."""
