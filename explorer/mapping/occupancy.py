@@ -49,8 +49,9 @@ class MapperParams:
         so a person stepping into a corridor appears within 0.4 s at 10 Hz.
     :ivar max_log_odds: upper clamp. Ours: logit(0.97); a wall seen for long clears after ~9 misses.
     :ivar occupied_probability: above it a cell exports as 100. map_server's ``occupied_thresh`` 0.65.
-    :ivar free_probability: below it a cell exports as 0. Ours: 0.35, i.e. two consecutive misses, so
-        free space shows after 0.2 s at 10 Hz while one spurious miss does not clear a wall cell.
+    :ivar free_probability: below it a cell exports as 0. Ours: 0.45, so one miss on an unknown cell
+        makes it free (a single sweep shows the free space it crossed), while a wall cell at the upper
+        clamp needs about 9 misses to clear.
     :ivar max_range: a finite reading above it is treated as no return. GDAE caps readings at 10 m
         (G/env: inf or > 10 m becomes 10 m); the scanner's own ``range_max`` also applies.
     :ivar free_space_clearing_range: how far a no-return beam clears free space (m). Ours: half of the
@@ -66,7 +67,7 @@ class MapperParams:
     min_log_odds: float = _logit(0.12)
     max_log_odds: float = _logit(0.97)
     occupied_probability: float = 0.65
-    free_probability: float = 0.35
+    free_probability: float = 0.45
     max_range: float = 10.0
     free_space_clearing_range: float = 5.0
     robot_radius: float = 0.25
@@ -119,6 +120,16 @@ class OccupancyGrid:
     def origin(self) -> tuple[float, float]:
         """World (x, y) of the lower-left corner of cell [0, 0] (m)."""
         return self._ix0 * self.params.resolution, self._iy0 * self.params.resolution
+
+    @property
+    def occupied_log_odds(self) -> np.float32:
+        """Log-odds above which a cell counts as occupied (logit of ``occupied_probability``)."""
+        return self._occ_lo
+
+    @property
+    def free_log_odds(self) -> np.float32:
+        """Log-odds below which a cell counts as free (logit of ``free_probability``)."""
+        return self._free_lo
 
     @property
     def shape(self) -> tuple[int, int]:

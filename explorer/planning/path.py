@@ -30,9 +30,10 @@ from p3dx_driver.errors import ConfigError
 class PlannerParams:
     """Planner settings.
 
-    :ivar robot_radius: inflation radius (m). P3-DX footprint radius 250 mm (AriaCoda ``p3dx-sh.p``).
+    :ivar robot_radius: inflation radius (m). P3-DX footprint radius 250 mm (AriaCoda ``p3dx-sh.p``) plus
+        5 cm (ours) for the sampling error of the coarse configuration space (<= 0.035 m) and half a map cell.
     :ivar plan_resolution: planning cell (m); a whole multiple of the map resolution. Ours: 0.2 m, the
-        coarsest grid that still resolves a 0.8 m door for a 0.25 m radius, chosen by measurement.
+        coarsest grid that still resolves a 0.8 m door for a 0.3 m radius, chosen by measurement.
     :ivar unknown_cost: cost factor of crossing an unknown cell (free = 1). Ours: 2.0, so known corridors
         are preferred but a POI in unseen space is still reachable (move_base's ``allow_unknown`` default
         is true); ``math.inf`` makes unknown space impassable.
@@ -40,7 +41,7 @@ class PlannerParams:
         Ours: 0.6 m; the robot brushing a wall, or a POI placed at a laser gap next to one, still plans.
     """
 
-    robot_radius: float = 0.25
+    robot_radius: float = 0.30
     plan_resolution: float = 0.2
     unknown_cost: float = 2.0
     snap_radius: float = 0.6
@@ -58,6 +59,9 @@ class Costmap:
 
     :ivar blocked: bool (h, w), ``[iy, ix]`` row 0 at the bottom: centre within the robot radius of an
         occupied map cell.
+    :ivar sight_blocked: bool (h, w): centre within robot radius + half a cell diagonal of an occupied
+        cell. Line-of-sight tests use it, so any point of a clear segment keeps the full robot radius.
+    :ivar occupied: bool (h, w): some map cell of the block is occupied (walls, not inflated).
     :ivar known: bool (h, w): some map cell of the block has been observed.
     :ivar weights: float32 (h, w) A* step costs: 1 free, ``unknown_cost`` unknown, inf blocked.
     :ivar resolution: planning cell (m).
@@ -66,6 +70,8 @@ class Costmap:
     """
 
     blocked: np.ndarray
+    sight_blocked: np.ndarray
+    occupied: np.ndarray
     known: np.ndarray
     weights: np.ndarray
     resolution: float
@@ -137,26 +143,32 @@ def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None) -> C
         pooled = occupied
     k = factor // sub  # sub-cells per planning cell edge
     sub_res = sub * res
-    reach = int(math.ceil(p.robot_radius / sub_res)) + 1
+    sight_radius = p.robot_radius + p.plan_resolution / math.sqrt(2.0)
+    reach = int(math.ceil(sight_radius / sub_res)) + 1
     padded = np.pad(pooled, reach)
     blocked = np.zeros((hc, wc), dtype=bool)
+    ring = np.zeros((hc, wc), dtype=bool)
     for u in range(-reach, k + reach):
         du = (u + 0.5 - k / 2) * sub_res
         for v in range(-reach, k + reach):
             dv = (v + 0.5 - k / 2) * sub_res
-            if du * du + dv * dv > p.robot_radius**2:
-                continue
-            blocked |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
+            d2 = du * du + dv * dv
+            if d2 <= p.robot_radius**2:
+                blocked |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
+            elif d2 <= sight_radius**2:
+                ring |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
     known_c = known.reshape(hc, factor, wc, factor).any(axis=(1, 3))
+    occupied_c = pooled.reshape(hc, k, wc, k).any(axis=(1, 3)) if k > 1 else pooled
     weights = np.where(known_c, np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
     weights[blocked] = np.inf
     ox, oy = grid.origin
-    return Costmap(blocked=blocked, known=known_c, weights=weights, resolution=p.plan_resolution, origin=(ox, oy),
+    return Costmap(blocked=blocked, sight_blocked=blocked | ring, occupied=occupied_c, known=known_c, weights=weights, resolution=p.plan_resolution, origin=(ox, oy),
                    unknown_cost=p.unknown_cost)
 
 
 def segment_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> bool:
-    """Whether the straight segment a -> b (world, m) crosses no blocked planning cell.
+    """Whether the robot can follow the straight segment a -> b (world, m): no cell on it is within the
+    robot radius of a wall (:attr:`Costmap.sight_blocked`).
 
     With ``known_only`` it must also cross no unknown cell: that is "free line of sight on our map".
     Cells outside the costmap count as unknown. Sampled every half cell; a corner clipped between samples lies inside the inflation margin.
@@ -167,6 +179,13 @@ def segment_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only:
 
 def segments_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> np.ndarray:
     """Vectorised :func:`segment_clear` for segments ``a[i] -> b[i]`` ((N, 2) each); bool (N,)."""
+    return _segments_avoid(costmap, costmap.sight_blocked, a, b, known_only=known_only)
+
+
+def _segments_avoid(costmap: Costmap, mask: np.ndarray, a: np.ndarray, b: np.ndarray, *,
+                    known_only: bool) -> np.ndarray:
+    """Bool (N,): segments ``a[i] -> b[i]`` that cross no True cell of ``mask`` (and, with
+    ``known_only``, no unknown or outside cell)."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
     if len(a) == 0:
@@ -177,7 +196,7 @@ def segments_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only
     ij = costmap.to_cell(pts)
     inside = costmap.inside(ij)
     iy, ix = np.where(inside, ij[..., 0], 0), np.where(inside, ij[..., 1], 0)
-    bad = costmap.blocked[iy, ix] & inside
+    bad = mask[iy, ix] & inside
     if known_only:
         bad |= ~inside | ~costmap.known[iy, ix]
     return ~bad.any(axis=1)
@@ -190,8 +209,10 @@ def is_free(costmap: Costmap, xy: np.ndarray) -> bool:
 
 
 def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray | None:
-    """The planning cell ``(iy, ix)`` nearest to ``xy`` that is inside and not blocked, within ``radius``."""
-    c = costmap.to_cell(np.asarray(xy, dtype=np.float64))
+    """The planning cell ``(iy, ix)`` nearest to ``xy`` that is inside, not blocked, within ``radius``,
+    and reachable from ``xy`` in a straight line without crossing a wall (never the far side of one)."""
+    p = np.asarray(xy, dtype=np.float64)
+    c = costmap.to_cell(p)
     r = int(math.ceil(radius / costmap.resolution))
     dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
     cand = np.stack([dy.ravel() + c[0], dx.ravel() + c[1]], axis=-1)
@@ -199,9 +220,19 @@ def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray 
     ok = costmap.inside(cand) & (d2 * costmap.resolution**2 <= max(radius, 0.0) ** 2)
     cand, d2 = cand[ok], d2[ok]
     ok = ~costmap.blocked[cand[:, 0], cand[:, 1]]
-    if not ok.any():
+    cand, d2 = cand[ok], d2[ok]
+    if len(cand) == 0:
         return None
-    return cand[ok][np.argmin(d2[ok])]
+    if d2.min() == 0.0:
+        return cand[np.argmin(d2)]
+    order = np.argsort(d2, kind="stable")
+    cand = cand[order]
+    own = costmap.occupied.copy()
+    if costmap.inside(c):
+        own[c[0], c[1]] = False  # the robot's own block may hold a wall cell it is brushing
+    reach = _segments_avoid(costmap, own, np.repeat(p[None], len(cand), axis=0), costmap.to_world(cand),
+                            known_only=False)
+    return cand[int(np.argmax(reach))] if reach.any() else None
 
 
 def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:

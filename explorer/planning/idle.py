@@ -1,0 +1,102 @@
+"""IDLE: the information-based, distance-limited score that picks the next waypoint (lowest wins).
+
+Equation (1) of the paper scores a candidate c seen from robot position p with global goal g as
+
+    h(c) = tanh( exp((d(p, c) / l1)^2) / exp((l2 / l1)^2) ) * l2  +  d(c, g)  +  exp(I(c))
+
+The first term is the reason the heuristic is "distance limited": the local policy was trained on goals a
+few metres away, so candidates within about l1 cost almost nothing and ones beyond l2 cost l2. The second
+pulls towards the goal. The third is the map information of equation (2), the mean cell value over a
+k x k window centred on c, with unknown 0, free 1, obstacle 5: all-unknown surroundings give exp(0) = 1,
+all-free e, obstacles up to the cap, so candidates that border unexplored space and keep off walls win.
+
+The window sums over our own occupancy grid; cells outside the grid are unknown (0), which is what they
+are. Normalising by k^2 (the paper's window size) therefore equals counting them as unknown. The released
+IDLE.py divides by 1 + (number of in-map cells) and loops over offsets -k/2 .. k/2-1 (a 14 x 14 window
+for k = 15); we use the centred k x k window the equation describes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from explorer.mapping.occupancy import OccupancyGrid
+from p3dx_driver.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class IdleParams:
+    """IDLE parameters, defaults from reiniscimurs/IDLE-heuristic ``IDLE.py``.
+
+    :ivar l1: inner distance limit (m): candidates nearer than this are nearly free. 5 m.
+    :ivar l2: outer distance limit (m): the distance term saturates at l2 beyond it. 10 m.
+    :ivar kernel_cells: window edge k in cells of our grid (odd). IDLE's 15 px; on our 0.05 m grid the
+        window is 0.75 m across (IDLE's example map had 0.1 m cells, 1.5 m).
+    :ivar unknown_value: value of an unknown cell. 0.
+    :ivar free_value: value of a known free cell. 1.
+    :ivar obstacle_value: value of an occupied cell. 5.
+    :ivar information_cap: upper bound on exp(I). 50 (``min(50, exp(...))`` in IDLE.py).
+    """
+
+    l1: float = 5.0
+    l2: float = 10.0
+    kernel_cells: int = 15
+    unknown_value: float = 0.0
+    free_value: float = 1.0
+    obstacle_value: float = 5.0
+    information_cap: float = 50.0
+
+    def __post_init__(self) -> None:
+        if not (self.l1 > 0 and self.l2 > 0):
+            raise ConfigError("l1 and l2 must be positive")
+        if self.kernel_cells < 1 or self.kernel_cells % 2 == 0:
+            raise ConfigError(f"kernel_cells must be a positive odd number, got {self.kernel_cells!r}")
+
+
+#: exp() argument above which tanh(exp(.)) is 1.0 in float64: keeps far candidates from overflowing.
+_EXP_ARG_LIMIT = 40.0
+
+
+def distance_term(d_robot: np.ndarray, params: IdleParams | None = None) -> np.ndarray:
+    """tanh(exp((d/l1)^2) / exp((l2/l1)^2)) * l2 for robot-to-candidate distances ``d_robot`` (m)."""
+    p = params if params is not None else IdleParams()
+    d = np.asarray(d_robot, dtype=np.float64)
+    arg = np.minimum((d / p.l1) ** 2 - (p.l2 / p.l1) ** 2, _EXP_ARG_LIMIT)
+    return np.tanh(np.exp(arg)) * p.l2
+
+
+def map_information(grid: OccupancyGrid, points: np.ndarray, params: IdleParams | None = None) -> np.ndarray:
+    """Equation (2): mean cell value over the k x k window centred on each point (K, 2) -> (K,)."""
+    p = params if params is not None else IdleParams()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    half = p.kernel_cells // 2
+    off = np.arange(-half, half + 1)
+    ij = grid.world_to_cell(pts)
+    iy = ij[:, 0, None, None] + off[None, :, None]
+    ix = ij[:, 1, None, None] + off[None, None, :]
+    h, w = grid.shape
+    inside = (iy >= 0) & (iy < h) & (ix >= 0) & (ix < w)
+    lo = grid.log_odds[np.where(inside, iy, 0), np.where(inside, ix, 0)]
+    occ, free = lo > grid.occupied_log_odds, lo < grid.free_log_odds
+    values = np.where(occ, p.obstacle_value, np.where(free, p.free_value, p.unknown_value))
+    values = np.where(inside, values, p.unknown_value)
+    return values.sum(axis=(1, 2)) / float(p.kernel_cells**2)
+
+
+def idle_scores(candidates: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarray, grid: OccupancyGrid,
+                params: IdleParams | None = None) -> np.ndarray:
+    """Equation (1) for each candidate (K, 2): distance term + distance to goal + exp(information)."""
+    p = params if params is not None else IdleParams()
+    c = np.asarray(candidates, dtype=np.float64).reshape(-1, 2)
+    d_robot = np.hypot(c[:, 0] - robot_xy[0], c[:, 1] - robot_xy[1])
+    d_goal = np.hypot(c[:, 0] - goal_xy[0], c[:, 1] - goal_xy[1])
+    info = np.minimum(np.exp(map_information(grid, c, p)), p.information_cap)
+    return distance_term(d_robot, p) + d_goal + info
+
+
+def best_candidate(scores: np.ndarray) -> int | None:
+    """Index of the lowest score (first on ties), or None when there are no candidates."""
+    return int(np.argmin(scores)) if len(scores) else None
+
