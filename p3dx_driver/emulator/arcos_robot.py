@@ -41,6 +41,8 @@ BAUD_FALLBACK_S = 0.5
 #: Rate used by ESTOP (maximum deceleration), m/s^2 and rad/s^2.
 ESTOP_DECEL_M_S2 = 2.0
 ESTOP_DECEL_RAD_S2 = math.radians(500.0)
+#: Time base of OdometryError.slip_std, s.
+SLIP_REFERENCE_S = 0.1
 #: The "reset" packet ARIA treats as a controller reset.
 RESET_PACKET_TYPE = 0xFF
 
@@ -64,7 +66,7 @@ class OdometryError:
 
     :ivar left_scale: measured/true travel of the left wheel (wheel-radius mismatch).
     :ivar right_scale: same for the right wheel.
-    :ivar slip_std: standard deviation of the per-step fractional slip on each wheel.
+    :ivar slip_std: standard deviation of each wheel's fractional slip over 0.1 s of travel.
     """
 
     left_scale: float = 1.0
@@ -214,7 +216,8 @@ class ArcosEmulator:
     def advance(self, now: float) -> None:
         """Run the controller and the physics up to ``now``, emitting SIPs at each cycle boundary."""
         while self._t < now - 1e-12:
-            step_end = min(now, self._t + self.config.physics_dt)
+            # Ramps are integrated in physics_dt steps; at a steady velocity one step to the next event is exact.
+            step_end = now if self._steady() else min(now, self._t + self.config.physics_dt)
             if self._next_sip is not None:
                 step_end = min(step_end, self._next_sip)
             self._physics(step_end - self._t)
@@ -371,6 +374,17 @@ class ArcosEmulator:
         return (float(np.clip(v, -lim.max_vel_m_s, lim.max_vel_m_s)),
                 float(np.clip(w, -lim.max_rotvel_rad_s, lim.max_rotvel_rad_s)))
 
+    def _steady(self) -> bool:
+        """True when the robot is at its target velocity and nothing time-dependent is pending."""
+        m = self.motion
+        if m.move_remaining is not None or m.heading_target is not None:
+            return False
+        if self.state is SyncState.OPEN and not self.watchdog_tripped and \
+                self._t + self.config.physics_dt > self._last_rx + self.config.watchdog_s:
+            return False
+        v_t, w_t = self._targets()
+        return v_t == m.v and w_t == m.w
+
     def _physics(self, dt: float) -> None:
         if dt <= 0:
             return
@@ -409,7 +423,9 @@ class ArcosEmulator:
     def _odometry_step(self, true_left: float, true_right: float, dt: float) -> None:
         """Integrate what the encoders *measure*, with the configured error model."""
         err = self.config.odometry_error
-        noise = self._rng.normal(0.0, err.slip_std, 2) if err.slip_std > 0 else (0.0, 0.0)
+        # slip_std is per SLIP_REFERENCE_S of travel; scaling by sqrt keeps the error statistics independent of dt
+        std = err.slip_std * math.sqrt(SLIP_REFERENCE_S / dt)
+        noise = self._rng.normal(0.0, std, 2) if err.slip_std > 0 else (0.0, 0.0)
         dl = true_left * err.left_scale * (1.0 + noise[0])
         dr = true_right * err.right_scale * (1.0 + noise[1])
         o = self.odometry

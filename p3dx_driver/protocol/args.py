@@ -14,8 +14,9 @@ ARG_NEGATIVE = 0x1B
 ARG_STRING = 0x2B
 #: Largest magnitude an int argument can carry.
 MAX_INT_ARG = 0x7FFF
-#: Longest string argument ARIA will send.
-MAX_STRING_ARG = 199
+#: Longest string argument that fits the 200-byte send limit: 200 - header(3) - command(1) - 2B+length(2) - checksum(2).
+#: (ARIA itself accepts up to 199, which the frame limit would then refuse.)
+MAX_STRING_ARG = 192
 
 _U16 = struct.Struct("<H")
 
@@ -34,8 +35,8 @@ def encode_int(value: int) -> bytes:
 
 def encode_string(text: bytes, *, nul: bool = False) -> bytes:
     """Encode a string argument: 0x2B, length, bytes (plus a NUL the length does not count, as ARIA does)."""
-    if len(text) > MAX_STRING_ARG:
-        raise ConfigError(f"string argument of {len(text)} bytes exceeds {MAX_STRING_ARG}")
+    if len(text) + (1 if nul else 0) > MAX_STRING_ARG:
+        raise ConfigError(f"string argument of {len(text)} bytes{' plus NUL' if nul else ''} exceeds {MAX_STRING_ARG}")
     return bytes((ARG_STRING, len(text))) + bytes(text) + (b"\x00" if nul else b"")
 
 

@@ -6,6 +6,7 @@ return the packet's bytes. Conversion from SI happens once, in :mod:`p3dx_driver
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -68,6 +69,8 @@ def string_command(cmd: int, text: bytes, *, nul: bool = False) -> bytes:
 
 
 def _bounded(name: str, value: float, low: int, high: int) -> int:
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} = {value} is not a finite number")
     v = int(round(value))
     if not low <= v <= high:
         raise ConfigError(f"{name} = {value} is outside [{low}, {high}]")

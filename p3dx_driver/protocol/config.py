@@ -9,6 +9,7 @@ from __future__ import annotations
 import struct
 from dataclasses import astuple, dataclass, fields
 
+from p3dx_driver.errors import PacketError
 from p3dx_driver.protocol.framing import encode_frame
 from p3dx_driver.protocol.sip import CONFIG_PACKET
 
@@ -115,11 +116,17 @@ def parse_config(payload: bytes) -> ConfigPacket:
 
 
 def encode_config(config: ConfigPacket) -> bytes:
-    """The whole CONFIG packet, every field in :data:`LAYOUT`."""
+    """The whole CONFIG packet, every field in :data:`LAYOUT`.
+
+    :raises PacketError: if a field does not fit its wire type.
+    """
     out = bytearray()
-    for (_, kind), value in zip(LAYOUT, astuple(config)):
+    for (name, kind), value in zip(LAYOUT, astuple(config)):
         if kind == "str":
             out += str(value).encode("latin-1") + b"\x00"
         else:
-            out += _STRUCTS[kind].pack(int(value))
+            try:
+                out += _STRUCTS[kind].pack(int(value))
+            except struct.error:
+                raise PacketError(f"CONFIG field {name} = {value} does not fit {kind}") from None
     return encode_frame(CONFIG_PACKET, bytes(out))

@@ -40,8 +40,8 @@ class Frame:
     payload: bytes
 
     def encode(self) -> bytes:
-        """The packet's bytes on the wire."""
-        return encode_frame(self.type, self.payload)
+        """The packet's bytes on the wire (a received frame may exceed our own send limit)."""
+        return _frame(self.type, self.payload)
 
 
 def encode_frame(type_byte: int, payload: bytes = b"") -> bytes:
@@ -49,12 +49,15 @@ def encode_frame(type_byte: int, payload: bytes = b"") -> bytes:
 
     :raises PacketError: if the packet would exceed :data:`MAX_SEND_LENGTH` bytes.
     """
+    if len(payload) + 6 > MAX_SEND_LENGTH:
+        raise PacketError(f"packet of {len(payload) + 6} bytes exceeds the {MAX_SEND_LENGTH}-byte limit", payload)
+    return _frame(type_byte, payload)
+
+
+def _frame(type_byte: int, payload: bytes) -> bytes:
     body = bytes((type_byte & 0xFF,)) + bytes(payload)
-    count = len(body) + 2
-    if count + 3 > MAX_SEND_LENGTH:
-        raise PacketError(f"packet of {count + 3} bytes exceeds the {MAX_SEND_LENGTH}-byte limit", body)
     c = checksum(body)
-    return HEADER + bytes((count,)) + body + bytes((c >> 8, c & 0xFF))
+    return HEADER + bytes((len(body) + 2,)) + body + bytes((c >> 8, c & 0xFF))
 
 
 def decode_frame(packet: bytes) -> Frame:

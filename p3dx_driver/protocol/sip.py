@@ -122,7 +122,17 @@ def parse_sip(type_byte: int, payload: bytes) -> StandardSip:
 
 
 def encode_sip(sip: StandardSip) -> bytes:
-    """The whole packet for ``sip``: the fixed part, sonar, then every optional field up to the first None."""
+    """The whole packet for ``sip``: the fixed part, sonar, then every optional field up to the first None.
+
+    :raises PacketError: if a field does not fit its wire type.
+    """
+    try:
+        return _encode_sip(sip)
+    except struct.error as exc:
+        raise PacketError(f"SIP field out of range: {exc}") from None
+
+
+def _encode_sip(sip: StandardSip) -> bytes:
     sonar = sip.sonar[:MAX_SONAR_PER_SIP]
     out = bytearray(_FIXED.pack(sip.x_raw & 0xFFFF, sip.y_raw & 0xFFFF, sip.th_raw, sip.left_vel_mm_s,
                                 sip.right_vel_mm_s, sip.battery_dv, sip.stall_bumpers, sip.control,
@@ -155,7 +165,7 @@ def parse_identity(payload: bytes) -> RobotIdentity:
     :raises PacketError: if fewer than three strings are present.
     """
     parts = payload.split(b"\x00")
-    if len(parts) < 3:
+    if len(parts) < 3 or not parts[2]:  # the last string may lack its NUL, but must be there
         raise PacketError("SYNC2 reply does not hold name, class and subclass", payload)
     name, cls, sub = (p.decode("latin-1").strip() for p in parts[:3])
     return RobotIdentity(name, cls, sub)
@@ -181,7 +191,11 @@ def parse_encoder(payload: bytes) -> EncoderPacket:
 
 
 def encode_encoder(packet: EncoderPacket) -> bytes:
-    return encode_frame(ENCODER_PACKET, _ENCODER.pack(packet.left_ticks, packet.right_ticks))
+    """:raises PacketError: if a tick count does not fit an int32."""
+    try:
+        return encode_frame(ENCODER_PACKET, _ENCODER.pack(packet.left_ticks, packet.right_ticks))
+    except struct.error as exc:
+        raise PacketError(f"ENCODER field out of range: {exc}") from None
 
 
 @dataclass

@@ -231,13 +231,7 @@ def test_longest_sendable_string() -> None:
     assert len(C.string_command(TTY2, b"x" * MAX_SENDABLE_STRING)) == MAX_SEND_LENGTH
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="string_command accepts up to MAX_STRING_ARG=199 bytes in encode_string, but any string over "
-    "192 bytes (191 with NUL) then overflows the 200-byte send limit and raises PacketError, not the "
-    "ConfigError a too-long builder argument should raise",
-)
-@pytest.mark.parametrize("length", [MAX_SENDABLE_STRING + 1, MAX_STRING_ARG])
+@pytest.mark.parametrize("length", [MAX_SENDABLE_STRING + 1, MAX_SENDABLE_STRING + 7])
 def test_too_long_string_command_is_a_config_error(length: int) -> None:
     with pytest.raises(ConfigError):
         C.string_command(TTY2, b"x" * length)
@@ -319,11 +313,6 @@ def test_builders_round_fractional_units() -> None:
     assert C.rvel(-19.7) == C.rvel(-20)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="_bounded does int(round(value)) before the range check, so NaN raises a plain ValueError and "
-    "+-inf an OverflowError instead of ConfigError (outside the P3dxError tree)",
-)
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 def test_non_finite_builder_argument_is_a_config_error(value: float) -> None:
     with pytest.raises(ConfigError):

@@ -149,12 +149,6 @@ def test_parse_config_of_garbage_never_raises(payload: bytes) -> None:
     assert isinstance(cfg, ConfigPacket)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="encode_config passes fields straight to struct.pack: an out-of-range value raises "
-    "struct.error, and an over-long string a PacketError only via the frame size limit; "
-    "the former is outside the P3dxError tree",
-)
 def test_out_of_range_config_field_raises_inside_the_error_tree() -> None:
     with pytest.raises(P3dxError):
         encode_config(replace(ConfigPacket(), sip_cycle_ms=300))

@@ -154,12 +154,6 @@ def test_decode_frame_accepts_count_255() -> None:
     assert FrameDecoder().feed(raw) == [frame]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Frame.encode() goes through encode_frame's 200-byte *send* limit, so a frame the decoder "
-    "legitimately accepted (byte count 198..255) cannot be turned back into its wire bytes; "
-    "decode_command's error path calls frame.encode() too",
-)
 def test_received_oversized_frame_re_encodes() -> None:
     frame = Frame(0x90, bytes(250))
     assert decode_frame(wire(frame)).encode() == wire(frame)

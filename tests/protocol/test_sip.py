@@ -276,11 +276,6 @@ def test_identity_with_too_few_strings(payload: bytes) -> None:
         parse_identity(payload)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="parse_identity counts split() parts, so two NUL-terminated strings (b'name\\0class\\0') split "
-    "into three parts and are accepted with subclass '' instead of raising PacketError",
-)
 def test_identity_with_two_terminated_strings_is_rejected() -> None:
     with pytest.raises(PacketError):
         parse_identity(b"MyP3DX\x00Pioneer\x00")
@@ -292,7 +287,7 @@ latin1_names = st.text(
 
 
 @FAST
-@given(latin1_names, latin1_names, latin1_names)
+@given(latin1_names, latin1_names, latin1_names.filter(bool))
 def test_identity_round_trip(name: str, cls: str, sub: str) -> None:
     identity = RobotIdentity(name, cls, sub)
     raw = encode_identity(identity)
@@ -327,11 +322,6 @@ def test_encoder_too_short(length: int) -> None:
         parse_encoder(bytes(length))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="encode_sip / encode_encoder pass fields straight to struct.pack, so an out-of-range field "
-    "raises struct.error, which is outside the P3dxError tree",
-)
 @pytest.mark.parametrize(
     "encode",
     [
