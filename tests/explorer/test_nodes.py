@@ -1,0 +1,123 @@
+"""Each node-memory rule on its own."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from explorer.planning.nodes import NodeMemory, NodeParams
+
+ROBOT = np.array([0.0, 0.0])
+
+
+def _memory(**kw) -> NodeMemory:
+    m = NodeMemory.start((50.0, 0.0), (0.0, 0.0, 0.0), NodeParams(**kw))
+    m.open = np.zeros((0, 2))
+    return m
+
+
+def test_start_seeds_a_node_ahead_and_visits_the_start():
+    m = NodeMemory.start((50.0, 0.0), (1.0, 1.0, np.pi / 2))
+    assert np.allclose(m.open, [[1.0, 5.5]]) and np.allclose(m.visited, [[1.0, 1.0]])
+
+
+def test_vicinity_rules_stop_pois_piling_up():
+    m = _memory()
+    assert m.add(np.array([[5.0, 0.0], [5.5, 0.5], [10.0, 0.0]])) == 2  # the second is within 2.5 m of the first
+    assert m.add(np.array([[6.0, 1.0]])) == 0  # near an open node
+    m.deleted = np.array([[20.0, 0.0]])
+    assert m.add(np.array([[20.5, 0.0]])) == 0  # within 0.75 m of a deleted node
+    assert m.add(np.array([[20.9, 0.0]])) == 1  # a deleted node only blocks 0.75 m
+    assert m.add(np.array([[1.0, 1.0]])) == 0  # near the visited start
+    assert m.add(np.array([[49.0, 0.0]])) == 0  # near the goal
+
+
+def test_open_nodes_are_capped_fifo():
+    m = _memory(max_open=3)
+    m.add(np.array([[10.0 * k, 30.0] for k in range(5)]))
+    assert len(m.open) == 3 and np.allclose(m.open[0], [20.0, 30.0])
+
+
+def test_a_laser_hit_on_a_node_deletes_it_but_never_the_goal():
+    m = _memory()
+    m.add(np.array([[3.0, 0.0], [0.0, 4.0]]))
+    m.select(np.array([3.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    was_target = m.delete_near_hits(np.array([[3.1, 0.1], [50.0, 0.0]]), ROBOT)
+    assert was_target and m.target is None
+    assert np.allclose(m.deleted, [[3.0, 0.0]]) and np.allclose(m.open, [[0.0, 4.0]])
+    assert np.allclose(m.goal, [50.0, 0.0])  # a hit at the goal (beyond 7.5 m too) leaves it alone
+
+
+def test_hits_beyond_the_check_range_delete_nothing():
+    m = _memory()
+    m.add(np.array([[8.0, 0.0]]))
+    assert not m.delete_near_hits(np.array([[8.0, 0.0]]), ROBOT)
+    assert len(m.open) == 1
+
+
+def test_nodes_near_the_robot_become_visited():
+    m = _memory()
+    m.add(np.array([[3.0, 0.0]]))
+    m.visit_near(np.array([2.5, 0.0]))
+    assert len(m.open) == 0 and np.allclose(m.visited[-1], [3.0, 0.0])
+
+
+def test_the_trail_is_left_every_period_and_spaced():
+    m = _memory(trail_period=10)
+    m.cycle = 10
+    m.leave_trail(np.array([5.0, 0.0]))
+    m.leave_trail(np.array([5.5, 0.0]))  # within 0.85 m of the last trail point
+    m.cycle = 11
+    m.leave_trail(np.array([9.0, 0.0]))  # not on the period
+    assert np.allclose(m.visited, [[0.0, 0.0], [5.0, 0.0]])
+
+
+def test_a_waypoint_without_progress_is_dropped_as_unreachable_after_n_cycles():
+    m = _memory(no_progress_cycles=5)
+    m.add(np.array([[4.0, 0.0]]))
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    stalled = [m.note_progress(ROBOT + [0.01 * k, 0.0]) for k in range(5)]
+    assert stalled == [False] * 4 + [True]
+    m.drop_target()
+    assert len(m.open) == 0 and np.allclose(m.deleted, [[4.0, 0.0]])
+
+
+def test_progress_resets_the_stall_counter_and_reselection_does_not():
+    m = _memory(no_progress_cycles=3)
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    m.note_progress(ROBOT)
+    m.note_progress(ROBOT)
+    assert not m.note_progress(np.array([1.0, 0.0]))  # 1 m closer: progress
+    m.note_progress(np.array([1.0, 0.0]))
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=np.array([1.0, 0.0]))  # periodic re-selection
+    m.note_progress(np.array([1.0, 0.0]))
+    assert m.note_progress(np.array([1.0, 0.0]))
+
+
+def test_a_failing_goal_is_suspended_not_deleted_and_a_new_poi_revives_it():
+    m = _memory()
+    m.select(m.goal, is_goal=True, robot_xy=ROBOT)
+    m.drop_target()
+    assert m.goal_suspended and np.allclose(m.goal, [50.0, 0.0]) and len(m.deleted) == 0
+    assert m.exhausted()
+    m.add(np.array([[10.0, 10.0]]))
+    assert not m.goal_suspended and not m.exhausted()
+
+
+def test_reselection_is_due_at_the_set_rate():
+    m = _memory(reselect_period=3)
+    assert m.reselect_due()  # no target
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    due = []
+    for _ in range(3):
+        m.note_progress(ROBOT)
+        due.append(m.reselect_due())
+    assert due == [False, False, True]
+
+
+def test_reaching_the_target_visits_it():
+    m = _memory()
+    m.add(np.array([[4.0, 0.0]]))
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    assert m.target_reached(np.array([3.1, 0.0]))
+    m.finish_target()
+    assert len(m.open) == 0 and m.target is None and np.allclose(m.reached_targets, [[4.0, 0.0]])
