@@ -134,13 +134,7 @@ def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None) -> C
     # within the robot radius of each planning cell's centre: 4x fewer offsets than on the fine grid, at a
     # position error of at most half a sub-cell diagonal (0.035 m at 0.05 m / 0.2 m).
     sub = factor // 2 if factor % 2 == 0 else 1
-    if sub > 1:
-        pooled = np.zeros((hc * factor // sub, wc * factor // sub), dtype=bool)
-        for a in range(sub):
-            for b in range(sub):
-                pooled |= occupied[a::sub, b::sub]
-    else:
-        pooled = occupied
+    pooled = _pool_any(occupied, sub)
     k = factor // sub  # sub-cells per planning cell edge
     sub_res = sub * res
     sight_radius = p.robot_radius + p.plan_resolution / math.sqrt(2.0)
@@ -157,13 +151,28 @@ def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None) -> C
                 blocked |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
             elif d2 <= sight_radius**2:
                 ring |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
-    known_c = known.reshape(hc, factor, wc, factor).any(axis=(1, 3))
-    occupied_c = pooled.reshape(hc, k, wc, k).any(axis=(1, 3)) if k > 1 else pooled
+    known_c = _pool_any(known, factor)
+    occupied_c = _pool_any(pooled, k)
     weights = np.where(known_c, np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
     weights[blocked] = np.inf
     ox, oy = grid.origin
     return Costmap(blocked=blocked, sight_blocked=blocked | ring, occupied=occupied_c, known=known_c, weights=weights, resolution=p.plan_resolution, origin=(ox, oy),
                    unknown_cost=p.unknown_cost)
+
+
+def _pool_any(mask: np.ndarray, factor: int) -> np.ndarray:
+    """Block-wise OR by ``factor`` (shape must divide), by ORing strided views: far cheaper than
+    ``reshape(...).any(axis=(1, 3))`` on a 4 M-cell grid. Powers of two go in 2x2 steps."""
+    out = mask
+    while factor > 1:
+        f = 2 if factor % 2 == 0 else factor
+        nxt = out[0::f, 0::f].copy()
+        for a in range(f):
+            for b in range(f):
+                if a or b:
+                    nxt |= out[a::f, b::f]
+        out, factor = nxt, factor // f
+    return out
 
 
 def segment_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> bool:
@@ -238,7 +247,9 @@ def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray 
 def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
     """Shorten a cell path to the points where it must turn (greedy farthest line of sight).
 
-    Only turning cells are candidates, which keeps this to a few vectorised tests per corner. Unknown
+    Only turning cells are candidates, which keeps this to a few vectorised tests per corner. Legs are
+    tested against the same configuration space A* searched (:attr:`Costmap.blocked`), so a leg is as
+    safe as the cells it replaces; the stricter sight mask is for choosing what the robot aims at. Unknown
     cells may be crossed only where ``unknown_cost`` made them as cheap as free ones (weights all 1);
     otherwise a pulled segment must stay in known space or on the raw path.
     """
@@ -257,8 +268,8 @@ def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
         best, lo, span = i + 1, i + 2, 8
         while lo < len(cand):
             js = np.arange(lo, min(lo + span, len(cand)))
-            ok = segments_clear(costmap, np.repeat(cand[i][None], len(js), axis=0), cand[js],
-                                known_only=known_only)
+            ok = _segments_avoid(costmap, costmap.blocked, np.repeat(cand[i][None], len(js), axis=0),
+                                 cand[js], known_only=known_only)
             if not ok.any():
                 break
             best = int(js[np.nonzero(ok)[0].max()])

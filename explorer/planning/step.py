@@ -217,9 +217,10 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
     """The path point the local policy is sent to.
 
     G/env takes the first plan point beyond 4 m. Here: the farthest point, at most ``path_lookahead``
-    along the pulled path, that is still in line of sight from the path's start, so the local policy is
-    never pointed through a wall corner. When that point is closer than ``leg_reached_radius`` (the robot
-    stands at a corner), the next corner is taken instead.
+    along the pulled path, that is still in free line of sight on the map from the path's start, so the
+    local policy is never pointed through a wall corner, not even one it has not seen yet. When that
+    point is closer than ``leg_reached_radius`` (the robot stands at a corner), the next corner of the
+    path is taken instead.
     """
     pts = np.asarray(waypoints, dtype=np.float64)
     if len(pts) < 2:
@@ -231,11 +232,11 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
     j = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
     frac = np.where(seg[j] > 0, (s - arc[j]) / np.where(seg[j] > 0, seg[j], 1.0), 0.0)
     dense = pts[j] + (pts[j + 1] - pts[j]) * frac[:, None]
-    clear = segments_clear(costmap, np.repeat(pts[:1], len(dense), axis=0), dense, known_only=False)
+    clear = segments_clear(costmap, np.repeat(pts[:1], len(dense), axis=0), dense, known_only=True)
     n_ok = len(dense) if clear.all() else max(int(np.argmin(clear)), 1)
     pick = dense[n_ok - 1]
     if float(np.hypot(*(pick - robot))) <= p.leg_reached_radius:
-        beyond = np.nonzero(arc > s[n_ok - 1])[0]
+        beyond = np.nonzero(arc > s[n_ok - 1])[0]  # nothing farther in sight: the next corner
         pick = pts[beyond[0]] if len(beyond) else pts[-1]
     if float(np.hypot(*(pick - pts[-1]))) < 1e-9:
         return target.copy()

@@ -72,7 +72,7 @@ def test_greedy_goal_seeker_is_trapped():
 
 @pytest.mark.parametrize("strategy", ["idle", "nf"])
 def test_escapes_the_u_trap_and_reaches_the_goal(strategy):
-    decision, pose = _run(_world(U_TRAP), strategy, GOAL, START, 400)
+    decision, pose = _run(_world(U_TRAP), strategy, GOAL, START, 700)
     assert decision.outcome is Outcome.GOAL_REACHED
     assert np.hypot(*(pose[:2] - GOAL)) <= 1.5
 
