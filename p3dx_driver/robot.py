@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -52,6 +53,8 @@ BAUD_CONFIRM_S = 0.9
 #: No SIP for this long means the link is dead. ARIA waits 8 s; a moving robot that cannot see its own
 #: odometry for a second must stop and reconnect instead.
 LOST_LINK_TIMEOUT_S = 1.0
+#: SIPs kept for a slow reader before the oldest are dropped (5 s at 10 Hz).
+MAX_PENDING_SIPS = 50
 #: Resend the current setpoints (or PULSE) this often: well inside the 2 s watchdog, as ARIA's 500 ms.
 KEEPALIVE_S = 0.3
 
@@ -111,7 +114,12 @@ class P3dxRobot:
         self.params: RobotParams | None = None
         self.config: ConfigPacket | None = None
         self.encoder: EncoderPacket | None = None
+        #: The most recent SIP, in SI units.
         self.state: RobotState | None = None
+        #: SIPs received but not yet handed out by :meth:`read_state`, oldest first.
+        self._pending: deque[RobotState] = deque(maxlen=MAX_PENDING_SIPS)
+        #: SIPs dropped because the application did not read them in time.
+        self.sips_dropped = 0
         self.connected = False
         self.lost = False
         self.reconnects = 0
@@ -164,6 +172,7 @@ class P3dxRobot:
         self._send(cmd.pulse())
         self._unwrap = PositionUnwrapper()
         self.state = None
+        self._pending.clear()
         self.config = self._request_config()
         if self.config is None:
             log.warning("no CONFIG packet from %s within %.1f s; using parameter-file limits", self.link.url, CONFIG_TIMEOUT_S)
@@ -200,7 +209,7 @@ class P3dxRobot:
 
     # ------------------------------------------------------------------ the SIP stream
     def read_state(self, timeout: float | None = None) -> RobotState:
-        """Wait for the next SIP and return it in SI units, keeping the robot's watchdog fed.
+        """The next SIP in SI units, in order and each exactly once, keeping the robot's watchdog fed.
 
         :raises ConnectionLost: no SIP within the lost-link timeout and no reconnect succeeded.
         """
@@ -209,8 +218,7 @@ class P3dxRobot:
         if self.lost:
             self._try_reconnect()
         deadline = self.clock.now() + (self.lost_link_timeout_s if timeout is None else timeout)
-        count = self.sips_received
-        while True:
+        while not self._pending:
             if not self.lost:
                 self._keepalive()
                 wait = min(deadline, self._last_sip_time + self.lost_link_timeout_s) - self.clock.now()
@@ -218,18 +226,17 @@ class P3dxRobot:
                     self._pump(max(0.0, wait) + 1e-6)
                 except LinkError as exc:
                     self._mark_lost(str(exc))
-            if self.sips_received != count:
+            if self._pending:
                 break
             now = self.clock.now()
             if self.lost or now - self._last_sip_time > self.lost_link_timeout_s:
                 self._mark_lost(f"no SIP from {self.link.url} for {now - self._last_sip_time:.2f} s")
                 self._try_reconnect()
                 deadline = self.clock.now() + self.lost_link_timeout_s
-                count = self.sips_received
             elif now >= deadline:
                 raise ConnectionLost(f"no SIP within {timeout} s")
-        assert self.state is not None
-        return self.state
+        self._keepalive()
+        return self._pending.popleft()
 
     @property
     def sip_rate_hz(self) -> float:
@@ -366,6 +373,9 @@ class P3dxRobot:
             estop=sip.estop_pressed, left_stall=sip.left_stall, right_stall=sip.right_stall,
             front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip,
         )
+        if len(self._pending) == self._pending.maxlen:
+            self.sips_dropped += 1
+        self._pending.append(self.state)
         self.sips_received += 1
         if self._first_sip_time is None:
             self._first_sip_time = now

@@ -41,6 +41,10 @@ BAUD_FALLBACK_S = 0.5
 #: Rate used by ESTOP (maximum deceleration), m/s^2 and rad/s^2.
 ESTOP_DECEL_M_S2 = 2.0
 ESTOP_DECEL_RAD_S2 = math.radians(500.0)
+#: Motor power is cut for this long after a stall (CONFIG StallCount, 200 ms).
+STALL_COUNT_S = 0.2
+#: Stalls closer together than this are one continued contact, counted as one collision.
+STALL_SAME_CONTACT_S = 1.0
 #: Time base of OdometryError.slip_std, s.
 SLIP_REFERENCE_S = 0.1
 #: The "reset" packet ARIA treats as a controller reset.
@@ -142,7 +146,7 @@ class ArcosEmulator:
         self.motion = _Motion()
         self.battery_v = config.battery_v
         self.estop_pressed = False
-        self.stalled = (False, False)
+        self._stall_until = -math.inf
         self.collisions = 0
         self.packets_received = 0
         self.commands_ignored = 0
@@ -170,6 +174,11 @@ class ArcosEmulator:
     def odom_pose(self) -> tuple[float, float, float]:
         """The controller's odometric pose (what SIPs report), in m and rad."""
         return self.odometry.x, self.odometry.y, self.odometry.th
+
+    @property
+    def stalled(self) -> bool:
+        """True while the motors are cut after a stall."""
+        return self._t < self._stall_until
 
     @property
     def velocity(self) -> tuple[float, float]:
@@ -255,8 +264,7 @@ class ArcosEmulator:
     def reset_controller(self) -> None:
         """Power-on-like reset: announce it with a 0xFF packet and drop the connection."""
         self._out += encode_frame(RESET_PACKET_TYPE)
-        self.state = SyncState.WAIT0
-        self._restore_defaults()
+        self.end_session()
 
     # ------------------------------------------------------------------ command handling
     def _handle(self, command: ReceivedCommand) -> None:
@@ -377,7 +385,7 @@ class ArcosEmulator:
     def _steady(self) -> bool:
         """True when the robot is at its target velocity and nothing time-dependent is pending."""
         m = self.motion
-        if m.move_remaining is not None or m.heading_target is not None:
+        if m.move_remaining is not None or m.heading_target is not None or self.stalled:
             return False
         if self.state is SyncState.OPEN and not self.watchdog_tripped and \
                 self._t + self.config.physics_dt > self._last_rx + self.config.watchdog_s:
@@ -403,13 +411,18 @@ class ArcosEmulator:
         blocked = self.collision is not None and (abs(v) > 0 or abs(w) > 0) and self.collision(
             (x, y), (nx, ny), self.params.radius_m)
         if blocked:
-            if not any(self.stalled):
+            # Firmware: the wheels stall, motor power is cut for StallCount, the stall bits are set.
+            # Pushing on against the same obstacle within STALL_SAME_CONTACT_S is the same collision.
+            if self._t - self._stall_until > STALL_SAME_CONTACT_S:
                 self.collisions += 1
-            self.stalled = (True, True)
+            self._stall_until = self._t + dt + STALL_COUNT_S
             m.v = m.w = 0.0
             self._odometry_step(0.0, 0.0, dt)
             return
-        self.stalled = (False, False)
+        if self._t < self._stall_until:
+            m.v = m.w = 0.0
+            self._odometry_step(0.0, 0.0, dt)
+            return
         m.v, m.w = v, w
         self.true_pose = (nx, ny, nth)
         if m.move_remaining is not None:
@@ -440,7 +453,7 @@ class ArcosEmulator:
         o, p = self.odometry, self.params
         flags = (FLAG_MOTORS if self.motors_enabled else 0) | (FLAG_SONAR_MASK if self.sonar_on else 0)
         flags |= FLAG_ESTOP if self.estop_pressed else 0
-        stall = (0x0001 if self.stalled[0] else 0) | (0x0100 if self.stalled[1] else 0)
+        stall = 0x0101 if self.stalled else 0
         moving = abs(self.motion.v) > 1e-4 or abs(self.motion.w) > 1e-4
         sip = StandardSip(
             x_raw=_wrap16(round(o.x * 1000.0 / p.dist_conv)), y_raw=_wrap16(round(o.y * 1000.0 / p.dist_conv)),
