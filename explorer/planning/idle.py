@@ -74,15 +74,17 @@ def map_information(grid: OccupancyGrid, points: np.ndarray, params: IdleParams 
     half = p.kernel_cells // 2
     off = np.arange(-half, half + 1)
     ij = grid.world_to_cell(pts)
-    iy = ij[:, 0, None, None] + off[None, :, None]
-    ix = ij[:, 1, None, None] + off[None, None, :]
     h, w = grid.shape
-    inside = (iy >= 0) & (iy < h) & (ix >= 0) & (ix < w)
-    lo = grid.log_odds[np.where(inside, iy, 0), np.where(inside, ix, 0)]
-    occ, free = lo > grid.occupied_log_odds, lo < grid.free_log_odds
-    values = np.where(occ, p.obstacle_value, np.where(free, p.free_value, p.unknown_value))
-    values = np.where(inside, values, p.unknown_value)
-    return values.sum(axis=(1, 2)) / float(p.kernel_cells**2)
+    iy = ij[:, 0, None] + off[None, :]  # (K, k)
+    ix = ij[:, 1, None] + off[None, :]
+    y_in, x_in = (iy >= 0) & (iy < h), (ix >= 0) & (ix < w)
+    flat = (np.clip(iy, 0, max(h - 1, 0)) * w)[:, :, None] + np.clip(ix, 0, max(w - 1, 0))[:, None, :]
+    lo = grid.log_odds.ravel()[flat] if grid.log_odds.size else np.zeros(flat.shape, dtype=np.float32)
+    values = (np.where(lo > grid.occupied_log_odds, p.obstacle_value, p.unknown_value)
+              + np.where(lo < grid.free_log_odds, p.free_value - p.unknown_value, 0.0))
+    inside = y_in[:, :, None] & x_in[:, None, :]
+    total = np.where(inside, values, p.unknown_value).sum(axis=(1, 2))
+    return total / float(p.kernel_cells**2)
 
 
 def idle_scores(candidates: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarray, grid: OccupancyGrid,
