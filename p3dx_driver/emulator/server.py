@@ -18,6 +18,7 @@ from pathlib import Path
 
 from p3dx_driver.clock import RealClock
 from p3dx_driver.emulator.arcos_robot import ArcosEmulator, SyncState
+from p3dx_driver.emulator.device import ByteDevice
 from p3dx_driver.errors import LinkError
 
 #: Longest the serving loop blocks before looking at its stop flag and the SIP timer.
@@ -29,7 +30,7 @@ _SPEEDS = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115
 class _Server:
     """The serving loop shared by the pty and TCP servers."""
 
-    def __init__(self, emulator: ArcosEmulator) -> None:
+    def __init__(self, emulator: ByteDevice) -> None:
         self.emulator = emulator
         self.clock = RealClock()
         #: Hold this while reading the emulator's state from another thread.
@@ -94,9 +95,9 @@ class _Server:
 
 
 class PtyServer(_Server):
-    """The emulated robot on a pseudo-terminal; the host opens :attr:`path` as a serial port."""
+    """An emulated device (robot or laser) on a pseudo-terminal; the host opens :attr:`path` as a serial port."""
 
-    def __init__(self, emulator: ArcosEmulator, link: str | Path | None = None) -> None:
+    def __init__(self, emulator: ByteDevice, link: str | Path | None = None) -> None:
         super().__init__(emulator)
         self._master, self._slave = pty.openpty()
         tty.setraw(self._slave)

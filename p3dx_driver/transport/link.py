@@ -52,7 +52,7 @@ class Link(Protocol):
         ...
 
 
-def open_link(url: str, **options: object) -> Link:
+def open_link(url: str, *, baud: int = 9600, **options: object) -> Link:
     """Open the link a URL names.
 
     :raises ConfigError: for a malformed URL.
@@ -63,4 +63,4 @@ def open_link(url: str, **options: object) -> Link:
 
     if url.startswith(LOCKSTEP_SCHEME):
         return open_lockstep(url, **options)  # type: ignore[arg-type]
-    return SerialLink(url)
+    return SerialLink(url, baud=baud)

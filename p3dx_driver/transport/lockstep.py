@@ -13,6 +13,7 @@ from urllib.parse import parse_qs, urlparse
 
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig
+from p3dx_driver.emulator.device import ByteDevice
 from p3dx_driver.errors import ConfigError, LinkError
 from p3dx_driver.transport.faults import FaultInjector
 
@@ -20,19 +21,24 @@ LOCKSTEP_SCHEME = "lockstep://"
 
 
 class LockstepLink:
-    """A link whose far end is an :class:`ArcosEmulator` in the same process."""
+    """A link whose far end is an emulated device (the robot, a laser) in the same process.
 
-    is_serial = True  # the emulated controller has a UART rate, so baud switching is exercised
+    Several links may share one :class:`FakeClock` (a robot and its scanner): each advances its own
+    device to the shared time before exchanging bytes, so the devices never drift apart.
+    """
 
-    def __init__(self, emulator: ArcosEmulator, clock: FakeClock | None = None, *,
+    is_serial = True  # emulated devices have a UART rate, so baud switching is exercised
+
+    def __init__(self, emulator: ByteDevice, clock: FakeClock | None = None, *,
                  to_robot: FaultInjector | None = None, to_host: FaultInjector | None = None,
-                 url: str = LOCKSTEP_SCHEME) -> None:
+                 url: str = LOCKSTEP_SCHEME, baud: int = 9600) -> None:
         self.url = url
+        self._initial_baud = baud
         self.emulator = emulator
         self.clock = clock or FakeClock(emulator.now)
         self.to_robot = to_robot or FaultInjector()
         self.to_host = to_host or FaultInjector()
-        self._baud = 9600
+        self._baud = baud
         self._closed = False
 
     @property
@@ -67,7 +73,7 @@ class LockstepLink:
 
     def reopen(self) -> None:
         self._closed = False
-        self._baud = 9600
+        self._baud = self._initial_baud
 
     def close(self) -> None:
         self._closed = True

@@ -30,10 +30,11 @@ def _pyserial_url(url: str) -> tuple[str, bool]:
 
 
 class SerialLink:
-    """A device path or ``tcp://`` URL, opened raw at 9600 8N1 with no flow control."""
+    """A device path or ``tcp://`` URL, opened raw 8N1 with no flow control (9600 baud unless told)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, baud: int = DEFAULT_BAUD) -> None:
         self.url = url
+        self._initial_baud = baud
         self.clock = RealClock()
         self._target, self.is_serial = _pyserial_url(url)
         self._port: serial.SerialBase | None = None
@@ -43,7 +44,7 @@ class SerialLink:
         if self.is_serial and not os.path.exists(self._target):
             raise LinkError(f"no such port {self._target}")
         try:
-            self._port = serial.serial_for_url(self._target, baudrate=DEFAULT_BAUD, timeout=0,
+            self._port = serial.serial_for_url(self._target, baudrate=self._initial_baud, timeout=0,
                                                write_timeout=1.0, exclusive=True if self.is_serial else None)
         except serial.SerialException as exc:
             raise LinkError(_describe_open_error(self.url, exc)) from None
@@ -52,7 +53,7 @@ class SerialLink:
 
     @property
     def baudrate(self) -> int:
-        return int(self._port.baudrate) if self._port is not None else DEFAULT_BAUD
+        return int(self._port.baudrate) if self._port is not None else self._initial_baud
 
     def set_baudrate(self, baud: int) -> None:
         if self.is_serial and self._port is not None:
