@@ -50,8 +50,31 @@ SLIP_REFERENCE_S = 0.1
 #: The "reset" packet ARIA treats as a controller reset.
 RESET_PACKET_TYPE = 0xFF
 
-#: A collision check: (from_xy, to_xy, radius) -> True if the disc cannot move along that segment.
-CollisionCheck = Callable[[tuple[float, float], tuple[float, float], float], bool]
+#: A collision check: (from_xy, to_xy, radius) -> the fraction in [0, 1] of that straight move the robot's
+#: disc can make before contact (1.0: the move is free). The emulator moves that far and stalls if < 1.
+CollisionCheck = Callable[[tuple[float, float], tuple[float, float], float], float]
+
+
+@dataclass(frozen=True, slots=True)
+class TruthSample:
+    """The robot's true state at one SIP, for evaluation: what every claim in a report is checked against."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    v: float
+    w: float
+    stalled: bool
+
+
+@dataclass(frozen=True, slots=True)
+class CollisionEvent:
+    """The start of one contact between the robot's disc and an obstacle."""
+
+    t: float
+    x: float
+    y: float
 
 
 class SyncState(Enum):
@@ -147,7 +170,10 @@ class ArcosEmulator:
         self.battery_v = config.battery_v
         self.estop_pressed = False
         self._stall_until = -math.inf
-        self.collisions = 0
+        #: Every contact, in order; ``len(collision_events)`` is the collision count.
+        self.collision_events: list[CollisionEvent] = []
+        #: The true pose at every SIP (only while the connection is open).
+        self.ground_truth: list[TruthSample] = []
         self.packets_received = 0
         self.commands_ignored = 0
         self._restore_defaults()
@@ -174,6 +200,10 @@ class ArcosEmulator:
     def odom_pose(self) -> tuple[float, float, float]:
         """The controller's odometric pose (what SIPs report), in m and rad."""
         return self.odometry.x, self.odometry.y, self.odometry.th
+
+    @property
+    def collisions(self) -> int:
+        return len(self.collision_events)
 
     @property
     def stalled(self) -> bool:
@@ -408,16 +438,20 @@ class ArcosEmulator:
             w = float(ramp(m.w, w_t, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2, dt))
         x, y, th = self.true_pose
         nx, ny, nth = (float(q) for q in integrate_pose(x, y, th, v, w, dt))
-        blocked = self.collision is not None and (abs(v) > 0 or abs(w) > 0) and self.collision(
-            (x, y), (nx, ny), self.params.radius_m)
-        if blocked:
+        free = 1.0
+        if self.collision is not None and (nx, ny) != (x, y):
+            free = float(self.collision((x, y), (nx, ny), self.params.radius_m))
+        if free < 1.0:
             # Firmware: the wheels stall, motor power is cut for StallCount, the stall bits are set.
-            # Pushing on against the same obstacle within STALL_SAME_CONTACT_S is the same collision.
+            # The disc stops at contact; pushing on within STALL_SAME_CONTACT_S is the same collision.
             if self._t - self._stall_until > STALL_SAME_CONTACT_S:
-                self.collisions += 1
+                self.collision_events.append(CollisionEvent(self._t, x, y))
             self._stall_until = self._t + dt + STALL_COUNT_S
+            nx, ny = x + free * (nx - x), y + free * (ny - y)
+            self.true_pose = (nx, ny, nth if free > 0 else th)
+            half = 0.5 * self.params.track_m * w * free
+            self._odometry_step((v * free - half) * dt, (v * free + half) * dt, dt)
             m.v = m.w = 0.0
-            self._odometry_step(0.0, 0.0, dt)
             return
         if self._t < self._stall_until:
             m.v = m.w = 0.0
@@ -451,6 +485,7 @@ class ArcosEmulator:
 
     def _emit_sip(self) -> None:
         o, p = self.odometry, self.params
+        self.ground_truth.append(TruthSample(self._t, *self.true_pose, self.motion.v, self.motion.w, self.stalled))
         flags = (FLAG_MOTORS if self.motors_enabled else 0) | (FLAG_SONAR_MASK if self.sonar_on else 0)
         flags |= FLAG_ESTOP if self.estop_pressed else 0
         stall = 0x0101 if self.stalled else 0

@@ -30,11 +30,12 @@ _SPEEDS = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115
 class _Server:
     """The serving loop shared by the pty and TCP servers."""
 
-    def __init__(self, emulator: ByteDevice) -> None:
+    def __init__(self, emulator: ByteDevice, lock: threading.Lock | None = None) -> None:
         self.emulator = emulator
         self.clock = RealClock()
-        #: Hold this while reading the emulator's state from another thread.
-        self.lock = threading.Lock()
+        #: Hold this while reading the emulator's state from another thread. Servers of devices that share
+        #: state (a robot and its scanner in one site) must share one lock.
+        self.lock = lock or threading.Lock()
         self._stop = threading.Event()
         self._paused = threading.Event()
         self._thread: threading.Thread | None = None
@@ -97,8 +98,9 @@ class _Server:
 class PtyServer(_Server):
     """An emulated device (robot or laser) on a pseudo-terminal; the host opens :attr:`path` as a serial port."""
 
-    def __init__(self, emulator: ByteDevice, link: str | Path | None = None) -> None:
-        super().__init__(emulator)
+    def __init__(self, emulator: ByteDevice, link: str | Path | None = None, *,
+                 lock: threading.Lock | None = None) -> None:
+        super().__init__(emulator, lock)
         self._master, self._slave = pty.openpty()
         tty.setraw(self._slave)
         self.path = os.ttyname(self._slave)
@@ -143,8 +145,9 @@ class PtyServer(_Server):
 class TcpServer(_Server):
     """The emulated robot on TCP (8101 is the simulator convention); one client at a time."""
 
-    def __init__(self, emulator: ArcosEmulator, port: int = 8101, host: str = "127.0.0.1") -> None:
-        super().__init__(emulator)
+    def __init__(self, emulator: ArcosEmulator, port: int = 8101, host: str = "127.0.0.1", *,
+                 lock: threading.Lock | None = None) -> None:
+        super().__init__(emulator, lock)
         self._listener = socket.create_server((host, port))
         self._listener.settimeout(_POLL_S * 5)
         self.host, self.port = self._listener.getsockname()[:2]

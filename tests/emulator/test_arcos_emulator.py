@@ -146,7 +146,7 @@ def test_seto_head_move_and_encoder_stream() -> None:
 
 def test_stall_flags_when_driving_into_a_wall() -> None:
     wall_x = 1.0
-    emu = ArcosEmulator(EmulatorConfig(), collision=lambda a, b, r: b[0] + r > wall_x)
+    emu = ArcosEmulator(EmulatorConfig(), collision=lambda a, b, r: 1.0 if b[0] + r <= wall_x else max(0.0, (wall_x - r - a[0]) / (b[0] - a[0])))
     with P3dxRobot(LockstepLink(emu)) as robot:
         robot.handshake()
         robot.enable_motors(True)
@@ -154,7 +154,8 @@ def test_stall_flags_when_driving_into_a_wall() -> None:
         for _ in range(80):
             state = robot.read_state()
         assert state.left_stall and state.right_stall
-        assert emu.true_pose[0] + 0.25 <= wall_x and emu.collisions == 1
+        assert emu.true_pose[0] + 0.25 == pytest.approx(wall_x) and emu.collisions == 1
+        assert emu.ground_truth[-1].stalled and emu.collision_events[0].x < wall_x
 
 
 def test_controller_reset_drops_the_connection_and_the_client_reconnects() -> None:

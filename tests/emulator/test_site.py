@@ -1,0 +1,78 @@
+"""The emulated robot in a world: walls stop it (no tunnelling), walkers are hit, the truth is recorded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+from p3dx_driver.emulator.site import Site
+from p3dx_driver.errors import ConfigError
+from p3dx_driver.robot import P3dxRobot
+from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
+from p3dx_driver.sim.world import Person, World
+from p3dx_driver.sim.world_spec import load_world
+from p3dx_driver.transport.lockstep import LockstepLink
+
+
+def corridor_with_thin_wall(wall_x: float = 2.0) -> World:
+    """A 6 m x 3 m room with a wall one cell (5 cm) thick across it at x = wall_x."""
+    res = 0.05
+    grid = np.full((60, 120), FREE, dtype=np.int8)
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, [0, -1]] = OCCUPIED
+    grid[:, int(round(wall_x / res))] = OCCUPIED
+    return World.from_map(OccupancyMap(grid, res, (0.0, 0.0, 0.0)))
+
+
+def drive_for(site: Site, v: float, w: float, seconds: float) -> None:
+    with P3dxRobot(LockstepLink(site.robot)) as robot:
+        robot.handshake()
+        robot.enable_motors(True)
+        robot.drive(v, w)
+        t0 = robot.clock.now()
+        while robot.clock.now() - t0 < seconds:
+            robot.read_state()
+
+
+def test_robot_stops_at_a_thin_wall_and_stalls() -> None:
+    site = Site(corridor_with_thin_wall(), EmulatorConfig(start_pose=(0.8, 1.5, 0.0)))
+    drive_for(site, 1.0, 0.0, 8.0)  # full speed at a 5 cm wall
+    x = site.robot.true_pose[0]
+    assert x < 2.0 - 0.25 + 1e-9  # the disc never crosses, let alone tunnels through
+    assert x > 2.0 - 0.25 - 0.02  # and it stopped at contact, not short of it
+    assert site.robot.collisions == 1
+    assert any(sample.stalled for sample in site.robot.ground_truth)
+
+
+def test_robot_can_back_away_from_contact() -> None:
+    site = Site(corridor_with_thin_wall(), EmulatorConfig(start_pose=(0.8, 1.5, 0.0)))
+    drive_for(site, 0.5, 0.0, 5.0)
+    x_contact = site.robot.true_pose[0]
+    drive_for(site, -0.2, 0.0, 2.0)
+    assert site.robot.true_pose[0] < x_contact - 0.1
+
+
+def test_walker_is_seen_by_the_laser_and_collided_with() -> None:
+    walker = Person(path=np.array([[3.5, 0.5], [3.5, 2.5]]), speed=0.0, phase=1.0)  # standing at (3.5, 1.5)
+    world = World.from_map(corridor_with_thin_wall(wall_x=5.5).static_map, people=(walker,))
+    site = Site(world, EmulatorConfig(start_pose=(1.0, 1.5, 0.0)))
+    ahead = site.laser_ranges(0.0, np.array([0.0]), 10.0)[0]
+    assert ahead == pytest.approx(3.5 - 0.25 - 1.0 - 0.021, abs=0.01)  # laser sits 21 mm ahead of the centre
+    drive_for(site, 0.5, 0.0, 10.0)
+    assert site.robot.collisions == 1
+    assert math.hypot(site.robot.true_pose[0] - 3.5, site.robot.true_pose[1] - 1.5) >= 0.5 - 1e-6
+
+
+def test_start_inside_an_obstacle_is_refused() -> None:
+    with pytest.raises(ConfigError, match="inside an obstacle"):
+        Site(corridor_with_thin_wall(), EmulatorConfig(start_pose=(2.0, 1.5, 0.0)))
+
+
+def test_world_specs() -> None:
+    assert load_world("procedural:5").static_map.shape == load_world("procedural:5").static_map.shape
+    for bad in ("procedural:x", "nowhere", "missing.yaml"):
+        with pytest.raises(ConfigError):
+            load_world(bad)
