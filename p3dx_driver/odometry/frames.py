@@ -1,0 +1,28 @@
+"""Planar rigid transforms (x, y, yaw) for the REP-105 frame chain map -> odom -> base_link -> laser."""
+
+from __future__ import annotations
+
+import math
+
+Pose2 = tuple[float, float, float]
+
+
+def compose(a: Pose2, b: Pose2) -> Pose2:
+    """``a ⊕ b``: pose ``b``, given in frame ``a``, expressed in ``a``'s parent frame."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])
+
+
+def inverse(a: Pose2) -> Pose2:
+    """``⊖a``: the transform that undoes ``a``."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return -c * a[0] - s * a[1], s * a[0] - c * a[1], _wrap(-a[2])
+
+
+def between(a: Pose2, b: Pose2) -> Pose2:
+    """``⊖a ⊕ b``: pose ``b`` seen from pose ``a``."""
+    return compose(inverse(a), b)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -1,0 +1,188 @@
+"""Scan-to-map matching: correct odometry drift by fitting a scan to the occupancy grid.
+
+The map's occupied cells become a Euclidean distance field; Gauss-Newton then moves the scan's end
+points downhill in that field (a likelihood-field matcher). Scan-to-map rather than scan-to-scan:
+matching against the accumulated map does not chain one scan's error into the next, so drift stays
+bounded while the robot revisits mapped space.
+
+A match is *rejected* (the EKF then runs on odometry alone) when too few points land near mapped
+obstacles, the residual stays large, the correction is implausibly big, or the geometry constrains
+the pose poorly (a long featureless corridor): a wrong correction is worse than none.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from p3dx_driver.odometry.frames import Pose2, compose
+
+
+@dataclass(frozen=True, slots=True)
+class MatchParams:
+    """Matcher settings; defaults for a 0.05 m grid and a 2D indoor laser."""
+
+    #: Gauss-Newton iterations at most, and the step below which it stops.
+    max_iterations: int = 20
+    converged_step: float = 1e-4
+    #: Points farther than this from any mapped obstacle are outliers (m).
+    max_correspondence_m: float = 0.25
+    #: Accept only if at least this share of the points are inliers, and at least this many.
+    min_inlier_fraction: float = 0.6
+    min_inliers: int = 40
+    #: Accept only if the inliers' RMS distance to the map is below this (m).
+    max_rms_m: float = 0.06
+    #: Largest correction accepted relative to the prediction (m, rad).
+    max_correction_m: float = 0.5
+    max_correction_rad: float = 0.3
+    #: Reject when the information matrix's smallest eigenvalue (after scaling yaw by the scan's extent)
+    #: is below this fraction of the largest: the pose is unconstrained along some direction.
+    min_eigen_ratio: float = 0.02
+    #: Floor on the reported standard deviations (m, rad): the grid's resolution limits what a match knows.
+    min_xy_std: float = 0.01
+    min_yaw_std: float = 0.005
+
+
+@dataclass(frozen=True, slots=True)
+class MatchResult:
+    """The matched pose with its covariance, and why it was accepted or rejected."""
+
+    pose: Pose2
+    covariance: np.ndarray
+    accepted: bool
+    reason: str
+    inliers: int
+    rms_m: float
+    iterations: int
+
+
+class DistanceField:
+    """Signed distance (m) from any point to the nearest occupied cell's edge, bilinearly interpolated."""
+
+    def __init__(self, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float]) -> None:
+        self.resolution = float(resolution)
+        self.origin = (float(origin_xy[0]), float(origin_xy[1]))
+        occ = np.asarray(occupied, dtype=bool)
+        self.has_obstacles = bool(occ.any())
+        if not self.has_obstacles:
+            self.distance = np.full(occ.shape, np.inf)
+            return
+        # Signed distance to the boundary of the occupied cells (negative inside them): a laser end point
+        # lies on an obstacle's surface, not at a cell centre, so its residual is zero exactly there.
+        half = 0.5 * self.resolution
+        outside = distance_transform_edt(~occ) * self.resolution - half
+        inside = distance_transform_edt(occ) * self.resolution - half
+        self.distance = np.where(occ, -inside, outside)
+
+    @classmethod
+    def around(cls, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float],
+               centre_xy: tuple[float, float], half_size_m: float) -> DistanceField:
+        """The field over a square window of the grid around ``centre_xy``: a full-map EDT costs too much per scan."""
+        h, w = occupied.shape
+        ci = (centre_xy[1] - origin_xy[1]) / resolution
+        cj = (centre_xy[0] - origin_xy[0]) / resolution
+        r = int(math.ceil(half_size_m / resolution))
+        i0, i1 = max(0, int(ci) - r), min(h, int(ci) + r + 1)
+        j0, j1 = max(0, int(cj) - r), min(w, int(cj) + r + 1)
+        if i0 >= i1 or j0 >= j1:
+            return cls(np.zeros((1, 1), dtype=bool), resolution, origin_xy)
+        return cls(occupied[i0:i1, j0:j1], resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution))
+
+    def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (N,) and their gradients (N, 2) at points (N, 2); outside the window: inf, zero gradient."""
+        h, w = self.distance.shape
+        fx = (xy[:, 0] - self.origin[0]) / self.resolution - 0.5
+        fy = (xy[:, 1] - self.origin[1]) / self.resolution - 0.5
+        j0 = np.floor(fx).astype(np.int64)
+        i0 = np.floor(fy).astype(np.int64)
+        inside = (j0 >= 0) & (i0 >= 0) & (j0 < w - 1) & (i0 < h - 1)
+        j0c, i0c = np.clip(j0, 0, max(w - 2, 0)), np.clip(i0, 0, max(h - 2, 0))
+        ax, ay = fx - j0, fy - i0
+        d = self.distance
+        if w < 2 or h < 2:
+            return np.full(len(xy), np.inf), np.zeros((len(xy), 2))
+        d00, d01 = d[i0c, j0c], d[i0c, j0c + 1]
+        d10, d11 = d[i0c + 1, j0c], d[i0c + 1, j0c + 1]
+        value = (1 - ay) * ((1 - ax) * d00 + ax * d01) + ay * ((1 - ax) * d10 + ax * d11)
+        gx = ((1 - ay) * (d01 - d00) + ay * (d11 - d10)) / self.resolution
+        gy = ((1 - ax) * (d10 - d00) + ax * (d11 - d01)) / self.resolution
+        value = np.where(inside, value, np.inf)
+        grad = np.where(inside[:, None], np.stack([gx, gy], axis=1), 0.0)
+        return value, grad
+
+
+def scan_points(angles: np.ndarray, ranges: np.ndarray, range_min: float, range_max: float) -> np.ndarray:
+    """End points (N, 2) in the laser frame of the beams that returned."""
+    ok = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
+    return np.stack([ranges[ok] * np.cos(angles[ok]), ranges[ok] * np.sin(angles[ok])], axis=1)
+
+
+def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, guess: Pose2,
+          params: MatchParams = MatchParams()) -> MatchResult:
+    """Fit laser-frame points to the field, starting from the robot pose ``guess``; returns the robot pose."""
+    p = params
+    # points in the robot frame, once
+    cm, sm = math.cos(laser_mount[2]), math.sin(laser_mount[2])
+    q = np.empty_like(points_laser)
+    q[:, 0] = laser_mount[0] + cm * points_laser[:, 0] - sm * points_laser[:, 1]
+    q[:, 1] = laser_mount[1] + sm * points_laser[:, 0] + cm * points_laser[:, 1]
+    x, y, th = guess
+    H = np.zeros((3, 3))
+    inl = np.zeros(len(q), dtype=bool)
+    r = np.zeros(len(q))
+    it = 0
+    if not field.has_obstacles or len(q) < p.min_inliers:
+        return _reject(guess, "nothing mapped to match against" if not field.has_obstacles else "too few returns", 0, 0.0, 0)
+    for it in range(1, p.max_iterations + 1):
+        c, s = math.cos(th), math.sin(th)
+        world = np.stack([x + c * q[:, 0] - s * q[:, 1], y + s * q[:, 0] + c * q[:, 1]], axis=1)
+        r, g = field.sample(world)
+        inl = np.abs(r) < p.max_correspondence_m
+        if inl.sum() < p.min_inliers:
+            return _reject(guess, f"only {int(inl.sum())} points near mapped obstacles", int(inl.sum()), math.inf, it)
+        gi, ri, qi = g[inl], r[inl], q[inl]
+        # d world / d theta for each point
+        dth = np.stack([-s * qi[:, 0] - c * qi[:, 1], c * qi[:, 0] - s * qi[:, 1]], axis=1)
+        J = np.column_stack([gi[:, 0], gi[:, 1], (gi * dth).sum(axis=1)])
+        H = J.T @ J
+        b = J.T @ ri
+        try:
+            step = -np.linalg.solve(H + 1e-9 * np.eye(3), b)
+        except np.linalg.LinAlgError:
+            return _reject(guess, "singular geometry", int(inl.sum()), math.inf, it)
+        x, y, th = x + step[0], y + step[1], th + step[2]
+        if abs(step[0]) + abs(step[1]) + abs(step[2]) < p.converged_step:
+            break
+    n_in = int(inl.sum())
+    rms = float(math.sqrt(np.mean(r[inl] ** 2))) if n_in else math.inf
+    pose = (float(x), float(y), float((th + math.pi) % (2 * math.pi) - math.pi))
+    if n_in < p.min_inliers or n_in < p.min_inlier_fraction * len(q):
+        return _reject(guess, f"{n_in} of {len(q)} points match the map", n_in, rms, it)
+    if rms > p.max_rms_m:
+        return _reject(guess, f"RMS residual {rms:.3f} m too large", n_in, rms, it)
+    dx, dy = pose[0] - guess[0], pose[1] - guess[1]
+    dyaw = abs((pose[2] - guess[2] + math.pi) % (2 * math.pi) - math.pi)
+    if math.hypot(dx, dy) > p.max_correction_m or dyaw > p.max_correction_rad:
+        return _reject(guess, f"correction ({math.hypot(dx, dy):.2f} m, {math.degrees(dyaw):.1f} deg) implausible", n_in, rms, it)
+    extent = float(np.sqrt(np.mean(np.sum(q[inl] ** 2, axis=1)))) or 1.0
+    scaled = H * np.array([[1, 1, 1 / extent], [1, 1, 1 / extent], [1 / extent, 1 / extent, 1 / extent**2]])
+    eig = np.linalg.eigvalsh(scaled)
+    if eig[0] < p.min_eigen_ratio * eig[-1]:
+        return _reject(guess, "geometry leaves the pose unconstrained (e.g. a featureless corridor)", n_in, rms, it)
+    cov = max(rms, p.min_xy_std) ** 2 * np.linalg.inv(H)
+    cov[0, 0] = max(cov[0, 0], p.min_xy_std**2)
+    cov[1, 1] = max(cov[1, 1], p.min_xy_std**2)
+    cov[2, 2] = max(cov[2, 2], p.min_yaw_std**2)
+    return MatchResult(pose, cov, True, "ok", n_in, rms, it)
+
+
+def _reject(guess: Pose2, reason: str, inliers: int, rms: float, iterations: int) -> MatchResult:
+    return MatchResult(guess, np.full((3, 3), np.nan), False, reason, inliers, rms, iterations)
+
+
+def laser_pose(robot: Pose2, mount: Pose2) -> Pose2:
+    """The laser's pose in the world for a robot pose and the laser's mount on the robot."""
+    return compose(robot, mount)
