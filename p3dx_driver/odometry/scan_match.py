@@ -62,7 +62,16 @@ class MatchResult:
 class DistanceField:
     """Signed distance (m) from any point to the nearest occupied cell's edge, bilinearly interpolated."""
 
-    def __init__(self, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float]) -> None:
+    def __init__(self, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float], *,
+                 surface: str = "centre") -> None:
+        """:param surface: where an obstacle's surface lies within its occupied cells. ``"centre"`` for maps
+            built from scans (a hit marks the cell holding the end point, which on average is that cell's
+            centre); ``"edge"`` for exact maps whose cells are the obstacles themselves (a ground-truth world).
+            The wrong choice biases every match by half a cell, and in a map built from the matched poses that
+            bias creeps: a pose pulled half a cell writes the next wall half a cell off.
+        """
+        if surface not in ("centre", "edge"):
+            raise ValueError(f"surface must be 'centre' or 'edge', not {surface!r}")
         self.resolution = float(resolution)
         self.origin = (float(origin_xy[0]), float(origin_xy[1]))
         occ = np.asarray(occupied, dtype=bool)
@@ -70,16 +79,16 @@ class DistanceField:
         if not self.has_obstacles:
             self.distance = np.full(occ.shape, np.inf)
             return
-        # Signed distance to the boundary of the occupied cells (negative inside them): a laser end point
-        # lies on an obstacle's surface, not at a cell centre, so its residual is zero exactly there.
-        half = 0.5 * self.resolution
-        outside = distance_transform_edt(~occ) * self.resolution - half
-        inside = distance_transform_edt(occ) * self.resolution - half
+        # Signed distance (negative inside obstacles) whose zero level is the obstacle surface.
+        res = self.resolution
+        shift = 0.5 * res if surface == "edge" else 0.0
+        outside = distance_transform_edt(~occ) * res - shift
+        inside = distance_transform_edt(occ) * res - (res - shift)
         self.distance = np.where(occ, -inside, outside)
 
     @classmethod
     def around(cls, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float],
-               centre_xy: tuple[float, float], half_size_m: float) -> DistanceField:
+               centre_xy: tuple[float, float], half_size_m: float, *, surface: str = "centre") -> DistanceField:
         """The field over a square window of the grid around ``centre_xy``: a full-map EDT costs too much per scan."""
         h, w = occupied.shape
         ci = (centre_xy[1] - origin_xy[1]) / resolution
@@ -88,8 +97,9 @@ class DistanceField:
         i0, i1 = max(0, int(ci) - r), min(h, int(ci) + r + 1)
         j0, j1 = max(0, int(cj) - r), min(w, int(cj) + r + 1)
         if i0 >= i1 or j0 >= j1:
-            return cls(np.zeros((1, 1), dtype=bool), resolution, origin_xy)
-        return cls(occupied[i0:i1, j0:j1], resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution))
+            return cls(np.zeros((1, 1), dtype=bool), resolution, origin_xy, surface=surface)
+        return cls(occupied[i0:i1, j0:j1], resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution),
+                   surface=surface)
 
     def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances (N,) and their gradients (N, 2) at points (N, 2); outside the window: inf, zero gradient."""

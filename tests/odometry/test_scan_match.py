@@ -38,12 +38,32 @@ def test_recovers_known_offsets(offset) -> None:
     for truth in free_poses(world, 8, seed=1):
         pts = emulator_scan(world, truth, noise_std=0.01)
         guess = (truth[0] + offset[0], truth[1] + offset[1], truth[2] + offset[2])
-        field = DistanceField.around(m.occupied_mask, m.resolution, m.origin[:2], guess[:2], 11.0)
+        field = DistanceField.around(m.occupied_mask, m.resolution, m.origin[:2], guess[:2], 11.0, surface="edge")
         res = match(field, pts, MOUNT, guess)
         assert res.accepted, res.reason
         assert math.hypot(res.pose[0] - truth[0], res.pose[1] - truth[1]) < 0.02
         assert abs((res.pose[2] - truth[2] + math.pi) % (2 * math.pi) - math.pi) < math.radians(0.5)
         assert np.all(np.linalg.eigvalsh(res.covariance) > 0)
+
+
+def test_recovers_offsets_against_a_map_built_from_scans() -> None:
+    """The real use: the map comes from our own mapper, so obstacle surfaces sit mid-cell."""
+    from explorer.mapping.occupancy import OccupancyGrid
+    from p3dx_driver.lasers.scan import Scan
+
+    world = default_world()
+    for truth in free_poses(world, 5, seed=3):
+        grid = OccupancyGrid()
+        ranges = Site(world, EmulatorConfig(start_pose=truth)).laser_ranges(0.0, ANGLES, 10.0)
+        for _ in range(3):
+            grid.update(Scan(0.0, ANGLES, ranges, 0.1, 10.0), truth, MOUNT)
+        pts = emulator_scan(world, truth, noise_std=0.01, seed=9)
+        guess = (truth[0] + 0.12, truth[1] - 0.1, truth[2] + 0.04)
+        field = DistanceField.around(grid.occupied_mask(), grid.resolution, grid.origin, guess[:2], 11.0)
+        res = match(field, pts, MOUNT, guess)
+        assert res.accepted, res.reason
+        assert math.hypot(res.pose[0] - truth[0], res.pose[1] - truth[1]) < 0.05  # within one cell of a one-scan map
+        assert abs((res.pose[2] - truth[2] + math.pi) % (2 * math.pi) - math.pi) < math.radians(1.0)
 
 
 def test_rejects_a_scan_from_somewhere_else() -> None:

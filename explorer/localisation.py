@@ -1,0 +1,132 @@
+"""Where the robot is: wheel odometry fused with scan-to-map matching against our own occupancy grid.
+
+REP-105 frames come out of this one object:
+
+* ``odom -> base_link`` is the controller's wheel odometry from the SIPs: continuous, drifting;
+* ``map -> base_link`` is the EKF, which fuses the same odometry with scan-matching corrections;
+* ``map -> odom`` is what links the two, and jumps when a scan match corrects the drift.
+
+Each scan is matched against the map *before* it is added to it, at the fused pose, so the map and
+the pose correct each other. The matcher's distance field is rebuilt at most every ``field_refresh_s``
+of scan time, or when the robot nears the edge of the window it covers: a full signed-distance
+transform is the expensive part of a match.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from explorer.mapping.occupancy import OccupancyGrid
+from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate, odometry_rates
+from p3dx_driver.odometry.frames import Pose2, compose, inverse
+from p3dx_driver.odometry.scan_match import DistanceField, MatchParams, MatchResult, match, scan_points
+from p3dx_driver.robot import RobotState
+
+
+@dataclass(frozen=True, slots=True)
+class LocaliserParams:
+    """How often the matcher's field is rebuilt and how large it is."""
+
+    #: Rebuild the distance field at most this often (s of scan time).
+    field_refresh_s: float = 1.0
+    #: Half-size of the square window the field covers (m): the laser's useful range plus a margin.
+    field_half_size_m: float = 11.0
+    #: Rebuild early when the robot is this close to the window's edge (m).
+    field_margin_m: float = 3.0
+    #: Scans used only to build the map before matching starts (the first scan has nothing to match).
+    warmup_scans: int = 1
+    match: MatchParams = MatchParams()
+    noise: EkfNoise = EkfNoise()
+
+
+class Localiser:
+    """Feed it every SIP state and every scan; read the fused pose and the three frames."""
+
+    def __init__(self, grid: OccupancyGrid, laser_mount: Pose2, params: LocaliserParams = LocaliserParams()) -> None:
+        self.grid = grid
+        self.laser_mount = laser_mount
+        self.params = params
+        self.ekf: PoseEkf | None = None
+        self._odom_origin: Pose2 | None = None
+        self._last_odom: tuple[float, Pose2] | None = None
+        self._field: DistanceField | None = None
+        self._field_built = -math.inf
+        self._field_centre = (0.0, 0.0)
+        self._scans = 0
+        self.matches_accepted = 0
+        self.matches_rejected = 0
+        self.last_match: MatchResult | None = None
+
+    # ------------------------------------------------------------------ inputs
+    def on_state(self, state: RobotState) -> None:
+        """One SIP: predict the EKF to its time and fuse the wheel odometry since the previous one."""
+        odom = (state.x, state.y, state.yaw)
+        if self.ekf is None:
+            self._odom_origin = odom
+            self.ekf = PoseEkf((0.0, 0.0, 0.0), t=state.stamp, noise=self.params.noise)
+            self._last_odom = (state.stamp, odom)
+            return
+        assert self._last_odom is not None
+        t0, prev = self._last_odom
+        dt = state.stamp - t0
+        if dt <= 0:
+            return
+        v, w = odometry_rates(prev, odom, dt)
+        self.ekf.predict(state.stamp)
+        self.ekf.update_odometry(v, w)
+        self._last_odom = (state.stamp, odom)
+
+    def on_scan(self, scan: Scan) -> MatchResult | None:
+        """One scan: correct the pose by matching it to the map, then add it to the map at the fused pose."""
+        if self.ekf is None:
+            return None
+        self.ekf.predict(scan.stamp)
+        result = None
+        self._scans += 1
+        if self._scans > self.params.warmup_scans:
+            field = self._field_for(scan.stamp)
+            pts = scan_points(scan.angles, scan.ranges, scan.range_min, scan.range_max)
+            result = match(field, pts, self.laser_mount, self.ekf.pose, self.params.match)
+            self.last_match = result
+            if result.accepted:
+                self.matches_accepted += 1
+                self.ekf.update_pose(result.pose, result.covariance)
+            else:
+                self.matches_rejected += 1
+        self.grid.update(scan, self.ekf.pose, self.laser_mount)
+        return result
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def pose(self) -> Pose2:
+        """``map -> base_link``: the fused pose."""
+        return self.ekf.pose if self.ekf is not None else (0.0, 0.0, 0.0)
+
+    @property
+    def odom_pose(self) -> Pose2:
+        """``odom -> base_link``: raw wheel odometry, relative to where the robot started."""
+        if self._last_odom is None or self._odom_origin is None:
+            return (0.0, 0.0, 0.0)
+        return compose(inverse(self._odom_origin), self._last_odom[1])
+
+    @property
+    def map_to_odom(self) -> Pose2:
+        """``map -> odom``, so that map -> odom -> base_link equals the fused pose."""
+        return compose(self.pose, inverse(self.odom_pose))
+
+    def estimate(self) -> PoseEstimate | None:
+        """The fused pose and twist in nav_msgs/Odometry form."""
+        return self.ekf.estimate() if self.ekf is not None else None
+
+    # ------------------------------------------------------------------ internals
+    def _field_for(self, t: float) -> DistanceField:
+        p = self.params
+        x, y, _ = self.pose
+        far = math.hypot(x - self._field_centre[0], y - self._field_centre[1]) > p.field_half_size_m - p.field_margin_m
+        if self._field is None or far or t - self._field_built >= p.field_refresh_s:
+            g = self.grid
+            self._field = DistanceField.around(g.occupied_mask(), g.resolution, g.origin, (x, y), p.field_half_size_m)
+            self._field_built, self._field_centre = t, (x, y)
+        return self._field
