@@ -1,0 +1,110 @@
+"""``open_laser("rplidar:/dev/ttyUSB1")``: the CLI's laser spec to a connected :class:`LaserClient`.
+
+Spec grammar: ``KIND[-MODEL]:PORT[@BAUD]``
+
+* KIND ``rplidar``, MODEL one of :data:`p3dx_driver.lasers.rplidar.protocol.MODELS` (a1, a2, a3, s1);
+  the default baud is the model's (115200 A1/A2, 256000 A3/S1; 115200 with no model named).
+  ``rplidar-express`` / ``rplidar-a2-express`` use EXPRESS_SCAN.
+* KIND ``hokuyo``, MODEL ``urg-04lx`` or ``utm-30lx`` (the protocol module's parameter sets); default
+  115200 baud (moot over USB).
+* PORT a device path (``/dev/ttyUSB1``), ``tcp://HOST:PORT``, or ``lockstep://`` for an emulated scanner
+  on a fake clock (``clock``, shared with the robot's lockstep link so both run on one time base), in a
+  round room of 3 m radius unless ``range_source`` supplies the truth.
+
+Examples: ``rplidar:/dev/ttyUSB1``, ``rplidar-a2:/dev/ttyUSB1``, ``rplidar-a3:/dev/ttyUSB1@256000``,
+``hokuyo:/dev/ttyACM0``, ``hokuyo-utm-30lx:lockstep://``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from p3dx_driver.clock import Clock, FakeClock
+from p3dx_driver.emulator.rplidar_device import RangeSource, circular_room
+from p3dx_driver.errors import ConfigError
+from p3dx_driver.lasers.client_base import LaserClient
+from p3dx_driver.lasers.hokuyo.client import MODEL_PREFIXES, HokuyoClient
+from p3dx_driver.lasers.rplidar import protocol as rp
+from p3dx_driver.lasers.rplidar.client import RplidarClient
+from p3dx_driver.transport.link import Link, open_link
+
+_SPEC = re.compile(r"^(?P<kind>[a-z]+)(?:-(?P<model>[a-z0-9-]+?))?(?P<express>-express)?:(?P<port>.+?)(?:@(?P<baud>\d+))?$")
+_HOKUYO = {name.lower(): name for name in MODEL_PREFIXES}
+LOCKSTEP = "lockstep://"
+
+
+def parse_laser_spec(spec: str) -> tuple[str, str | None, bool, str, int]:
+    """``(kind, model, express, port, baud)`` of a spec. :raises ConfigError: one line, with the forms."""
+    m = _SPEC.match(spec.strip())
+    forms = "use rplidar[-a1|-a2|-a3|-s1][-express]:PORT[@BAUD] or hokuyo[-urg-04lx|-utm-30lx]:PORT"
+    if not m:
+        raise ConfigError(f"bad laser spec {spec!r}: {forms}")
+    kind, model, express, port = m["kind"], m["model"], bool(m["express"]), m["port"]
+    if kind == "rplidar":
+        if model is not None and model.upper() not in rp.MODELS:
+            raise ConfigError(f"unknown RPLIDAR model {model!r} in {spec!r}; known: "
+                              f"{', '.join(k.lower() for k in rp.MODELS)}")
+        name = model.upper() if model else None
+        default_baud = rp.MODELS[name].baudrate if name else 115200
+    elif kind == "hokuyo":
+        if express:
+            raise ConfigError(f"bad laser spec {spec!r}: '-express' is an RPLIDAR mode")
+        if model is not None and model not in _HOKUYO:
+            raise ConfigError(f"unknown Hokuyo model {model!r} in {spec!r}; known: {', '.join(_HOKUYO)}")
+        name = _HOKUYO[model] if model else None
+        default_baud = 115200
+    else:
+        raise ConfigError(f"unknown laser kind {kind!r} in {spec!r}: {forms}")
+    return kind, name, express, port, int(m["baud"]) if m["baud"] else default_baud
+
+
+def open_laser(spec: str, *, clock: Clock | None = None, range_source: RangeSource | None = None,
+               connect: bool = True) -> LaserClient:
+    """Open the port a spec names and (unless ``connect=False``) identify the scanner on it.
+
+    :param clock: for ``lockstep://``, the fake clock the emulated scanner runs on; for a real port it
+        must be None or a real clock (the link's own monotonic clock stamps the scans).
+    :raises ConfigError: a bad spec, or a fake clock with a real port.
+    :raises LinkError: the port cannot be opened.
+    :raises LaserError: the port does not answer as the named scanner.
+    """
+    kind, model, express, port, baud = parse_laser_spec(spec)
+    link: Link
+    if port.startswith(LOCKSTEP):
+        link = _emulated(kind, model, port, baud, clock, range_source)
+    else:
+        if isinstance(clock, FakeClock):
+            raise ConfigError(f"a fake clock needs a lockstep:// port, not {port!r}")
+        link = open_link(port, baud=baud)
+    client: LaserClient
+    if kind == "rplidar":
+        client = RplidarClient(link, model=model, express=express)
+    else:
+        client = HokuyoClient(link, model=model)
+    if connect:
+        try:
+            client.connect()
+        except BaseException:
+            link.close()
+            raise
+    return client
+
+
+def _emulated(kind: str, model: str | None, port: str, baud: int, clock: Clock | None,
+              range_source: RangeSource | None) -> Link:
+    from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
+    from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    if port != LOCKSTEP:
+        raise ConfigError(f"emulated lasers take no lockstep options ({port!r}); use {LOCKSTEP}")
+    if clock is not None and not isinstance(clock, FakeClock):
+        raise ConfigError("a lockstep:// laser needs a FakeClock (or none)")
+    fake = clock or FakeClock()
+    source = range_source or circular_room(3.0)
+    device: RplidarDevice | HokuyoDevice
+    if kind == "rplidar":
+        device = RplidarDevice(source, RplidarConfig(model=model or "A1", baud=baud), now=fake.now())
+    else:
+        device = HokuyoDevice(source, HokuyoConfig(model=model or "URG-04LX", baud=baud), now=fake.now())
+    return LockstepLink(device, fake, url=f"{kind}+{LOCKSTEP}", baud=baud)
