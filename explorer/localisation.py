@@ -1,4 +1,4 @@
-"""Where the robot is: wheel odometry fused with scan-to-map matching against our own occupancy grid.
+"""Where the robot is: wheel odometry and the gyro fused with scan-to-map matching against our own grid.
 
 REP-105 frames come out of this one object:
 
@@ -76,6 +76,8 @@ class Localiser:
         v, w = odometry_rates(prev, odom, dt)
         self.ekf.predict(state.stamp)
         self.ekf.update_odometry(v, w)
+        if state.gyro_rad_s is not None:
+            self.ekf.update_gyro(state.gyro_rad_s)
         self._last_odom = (state.stamp, odom)
 
     def on_scan(self, scan: Scan) -> MatchResult | None:

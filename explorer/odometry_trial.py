@@ -16,7 +16,7 @@ import pyastar2d
 
 from explorer.localisation import Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
-from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
+from p3dx_driver.emulator.arcos_robot import EmulatorConfig, GyroError, OdometryError
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.frames import between
@@ -26,6 +26,10 @@ from p3dx_driver.transport.lockstep import LockstepLink
 
 #: A realistic P3-DX error: 1.5 % differential wheel-radius mismatch and 1 % slip noise per 0.1 s.
 REALISTIC_ODOMETRY_ERROR = OdometryError(left_scale=0.995, right_scale=1.01, slip_std=0.01)
+#: An analog gyro with 0.5 deg/s bias and 0.3 deg/s noise per reading.
+REALISTIC_GYRO = GyroError(bias_deg_s=0.5, noise_deg_s=0.3)
+#: Seconds at rest after connecting, for the driver to learn the gyro's still reading (ARIA waits 2-3 s).
+GYRO_SETTLE_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -75,11 +79,12 @@ def _route(world: World, start_xy: tuple[float, float], n_goals: int, rng: np.ra
 
 
 def run_trial(world: World, start: tuple[float, float, float], distance_m: float, *, seed: int = 0,
-              odometry_error: OdometryError = REALISTIC_ODOMETRY_ERROR, beams: int = 720,
+              odometry_error: OdometryError = REALISTIC_ODOMETRY_ERROR, gyro: GyroError | None = REALISTIC_GYRO,
+              beams: int = 720,
               range_noise_m: float = 0.01, dropout: float = 0.02, speed: float = 0.4) -> TrialResult:
     """Drive ``distance_m`` through ``world`` and compare fused and raw odometry with the truth."""
     rng = np.random.default_rng(seed)
-    site = Site(world, EmulatorConfig(start_pose=start, odometry_error=odometry_error, seed=seed))
+    site = Site(world, EmulatorConfig(start_pose=start, odometry_error=odometry_error, gyro=gyro, seed=seed))
     link = LockstepLink(site.robot)
     angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
     route = _route(world, start[:2], 40, rng)
@@ -90,6 +95,9 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
         p = robot.params
         assert p is not None
         localiser = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad), LocaliserParams())
+        settle_until = robot.clock.now() + (GYRO_SETTLE_S if gyro is not None else 0.0)
+        while robot.clock.now() < settle_until:
+            robot.read_state()
         robot.enable_motors(True)
         last = site.robot.true_pose
         t_start = robot.clock.now()

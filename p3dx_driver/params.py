@@ -28,6 +28,8 @@ class RobotParams:
     diff_conv: float = 0.0056
     #: mm/s per VEL2 unit.
     vel2_divisor: float = 20.0
+    #: Scale of the analog gyro's rate readings (GyroScaler).
+    gyro_scaler: float = 1.626
     radius_m: float = 0.250
     width_m: float = 0.425
     length_front_m: float = 0.210

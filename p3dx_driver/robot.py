@@ -25,12 +25,16 @@ from p3dx_driver.protocol.framing import Frame, FrameDecoder
 from p3dx_driver.protocol.sip import (
     CONFIG_PACKET,
     ENCODER_PACKET,
+    GYRO_DEG_S_PER_COUNT,
+    GYRO_PACKET,
+    GYRO_STILL_COUNT,
     RESET_PACKETS,
     EncoderPacket,
     PositionUnwrapper,
     RobotIdentity,
     StandardSip,
     parse_encoder,
+    parse_gyro,
     parse_identity,
     parse_sip,
 )
@@ -79,6 +83,8 @@ class RobotState:
     front_bumpers: int
     rear_bumpers: int
     sip: StandardSip
+    #: Yaw rate from the gyro (rad/s, bias-corrected) over this SIP cycle, or None without a gyro.
+    gyro_rad_s: float | None = None
 
     @property
     def stalled(self) -> bool:
@@ -125,6 +131,9 @@ class P3dxRobot:
         self.reconnects = 0
         self.sips_received = 0
         self.malformed_sips = 0
+        #: The gyro's ADC reading at rest, learnt while the wheels are still (ARIA's "still average").
+        self.gyro_still_count = float(GYRO_STILL_COUNT)
+        self._gyro_counts: list[int] | None = None
         self.last_malformed = ""
         self._first_sip_time: float | None = None
         self._unwrap = PositionUnwrapper()
@@ -177,6 +186,8 @@ class P3dxRobot:
         if self.config is None:
             log.warning("no CONFIG packet from %s within %.1f s; using parameter-file limits", self.link.url, CONFIG_TIMEOUT_S)
         self._maybe_switch_baud()
+        if self.config is not None and self.config.gyro_type == 1:
+            self._send(cmd.request_gyro(True))
         if self.state is None:
             self._wait_for(lambda f: self.state is not None, 1.0)
         if self.state is None:
@@ -348,6 +359,11 @@ class P3dxRobot:
             self._on_sip(sip)
         elif frame.type == CONFIG_PACKET:
             self.config = parse_config(frame.payload)
+        elif frame.type == GYRO_PACKET:
+            try:
+                self._gyro_counts = [r for r, _ in parse_gyro(frame.payload).readings]
+            except PacketError as exc:
+                log.warning("dropped a malformed GYRO packet: %s", exc)
         elif frame.type == ENCODER_PACKET:
             try:
                 self.encoder = parse_encoder(frame.payload)
@@ -366,12 +382,19 @@ class P3dxRobot:
         left = sip.left_vel_mm_s * p.vel_conv / 1000.0
         right = sip.right_vel_mm_s * p.vel_conv / 1000.0
         w = math.radians(sip.rotvel_x10 / 10.0) if sip.rotvel_x10 is not None else (right - left) * 1000.0 / 2.0 * p.diff_conv
+        gyro = None
+        if self._gyro_counts:
+            raw = sum(self._gyro_counts) / len(self._gyro_counts)
+            if sip.left_vel_mm_s == 0 and sip.right_vel_mm_s == 0:  # at rest: learn the bias
+                self.gyro_still_count += 0.1 * (raw - self.gyro_still_count)
+            gyro = math.radians(-(raw - self.gyro_still_count) * GYRO_DEG_S_PER_COUNT * p.gyro_scaler)
+            self._gyro_counts = None
         self.state = RobotState(
             stamp=now, x=(self._origin[0] + cx) * p.dist_conv / 1000.0, y=(self._origin[1] + cy) * p.dist_conv / 1000.0,
             yaw=float(wrap_angle(sip.th_raw * p.angle_conv)), v=0.5 * (left + right), w=w,
             left_wheel_m_s=left, right_wheel_m_s=right, battery_v=sip.battery_v, motors_enabled=sip.motors_enabled,
             estop=sip.estop_pressed, left_stall=sip.left_stall, right_stall=sip.right_stall,
-            front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip,
+            front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip, gyro_rad_s=gyro,
         )
         if len(self._pending) == self._pending.maxlen:
             self.sips_dropped += 1

@@ -26,10 +26,14 @@ from p3dx_driver.protocol.sip import (
     FLAG_ESTOP,
     FLAG_MOTORS,
     FLAG_SONAR_MASK,
+    GYRO_DEG_S_PER_COUNT,
+    GYRO_STILL_COUNT,
     EncoderPacket,
+    GyroPacket,
     RobotIdentity,
     StandardSip,
     encode_encoder,
+    encode_gyro,
     encode_identity,
     encode_sip,
 )
@@ -102,6 +106,16 @@ class OdometryError:
 
 
 @dataclass(frozen=True, slots=True)
+class GyroError:
+    """An emulated analog yaw-rate gyro (CONFIG GyroType 1): constant bias plus white noise, in deg/s."""
+
+    bias_deg_s: float = 0.5
+    noise_deg_s: float = 0.3
+    #: Readings per SIP cycle (ARIA integrates each over 25 ms, so 4 per 100 ms cycle).
+    readings_per_sip: int = 4
+
+
+@dataclass(frozen=True, slots=True)
 class EmulatorConfig:
     """Everything that distinguishes one emulated robot from another."""
 
@@ -116,6 +130,8 @@ class EmulatorConfig:
     physics_dt: float = 0.01
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     odometry_error: OdometryError = OdometryError()
+    #: The gyro, or None for a robot without one.
+    gyro: GyroError | None = None
     seed: int = 0
     #: CONFIG AutoBaud: 2 lets clients switch baud with HOSTBAUD.
     auto_baud: int = 2
@@ -186,6 +202,7 @@ class ArcosEmulator:
         self.limits = MotionLimits()
         self._next_sip: float | None = None
         self._encoder_mode = 0
+        self._gyro_on = False
         self._last_rx = self._t
         self.watchdog_tripped = False
         self.motion.trans_target = self.motion.rot_target = 0.0
@@ -225,7 +242,7 @@ class ArcosEmulator:
             trans_vel_max_mm_s=round(lim.max_vel_m_s * 1000), rot_vel_max_deg_s=round(math.degrees(lim.max_rotvel_rad_s)),
             trans_accel_mm_s2=round(lim.trans_accel_m_s2 * 1000), trans_decel_mm_s2=round(lim.trans_decel_m_s2 * 1000),
             rot_accel_deg_s2=round(math.degrees(lim.rot_accel_rad_s2)), rot_decel_deg_s2=round(math.degrees(lim.rot_decel_rad_s2)),
-            firmware_version="p3dx-explore emulator",
+            firmware_version="p3dx-explore emulator", gyro_type=1 if self.config.gyro is not None else 0,
         )
 
     # ------------------------------------------------------------------ the byte interface
@@ -380,6 +397,8 @@ class ArcosEmulator:
             self._out += encode_config(self.config_packet())
         elif n == Command.ENCODER:
             self._encoder_mode = a
+        elif n == Command.GYRO:
+            self._gyro_on = bool(a) and self.config.gyro is not None
         elif n == Command.SONAR:
             self.sonar_on = bool(a)
         elif n == Command.BUMPSTALL:
@@ -499,6 +518,8 @@ class ArcosEmulator:
             charge_state=0, rotvel_x10=round(math.degrees((o.right_speed - o.left_speed) / p.track_m) * 10),
             fault_flags=0, moving=moving,
         )
+        if self._gyro_on:
+            self._out += encode_gyro(self._gyro_packet())  # extended packets precede the SIP they belong to
         self._out += encode_sip(sip)
         if self._encoder_mode:
             ticks_mm = self.config_packet().ticks_mm
@@ -506,6 +527,15 @@ class ArcosEmulator:
                                                       round(o.right_travel_m * 1000 * ticks_mm)))
             if self._encoder_mode == 1:
                 self._encoder_mode = 0
+
+
+    def _gyro_packet(self) -> GyroPacket:
+        g = self.config.gyro
+        assert g is not None
+        scale = GYRO_DEG_S_PER_COUNT * self.params.gyro_scaler
+        rates = math.degrees(self.motion.w) + g.bias_deg_s + self._rng.normal(0.0, g.noise_deg_s, g.readings_per_sip)
+        counts = np.clip(np.round(GYRO_STILL_COUNT - rates / scale), 0, 1023).astype(int)
+        return GyroPacket(tuple((int(c), 25) for c in counts))
 
 
 def replace_odometry(o: _Odometry) -> _Odometry:

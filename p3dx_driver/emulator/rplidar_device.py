@@ -300,9 +300,8 @@ class RplidarDevice:
             return
         if c == rp.Command.RESET:
             self.motor_pwm = self.motor_rpm = None
+            # a fault raised at run time (set_health) clears; a configured one (a broken unit) stays
             self.health = rp.DeviceHealth(self.config.health_status, self.config.health_error)
-            if self.health.status == rp.HealthStatus.ERROR:
-                self.health = rp.DeviceHealth(rp.HealthStatus.OK)
             self._boot_at = self._t + RESET_S
             return
         if c == rp.Command.GET_INFO:

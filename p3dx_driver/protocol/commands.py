@@ -187,6 +187,11 @@ def estop() -> bytes:
     return command(Command.ESTOP)
 
 
+def request_gyro(on: bool) -> bytes:
+    """GYRO: 1 streams a GYROpac before every SIP, 0 stops it."""
+    return command(Command.GYRO, 1 if on else 0)
+
+
 def hostbaud(baud: int) -> bytes:
     if baud not in HOSTBAUD_INDEX:
         raise ConfigError(f"HOSTBAUD {baud} is not one of {sorted(HOSTBAUD_INDEX)}")

@@ -18,6 +18,7 @@ SIP_MOVING = 0x33
 SYNC2_REPLY = 0x02
 CONFIG_PACKET = 0x20
 ENCODER_PACKET = 0x90
+GYRO_PACKET = 0x98
 RESET_PACKETS = (0xFE, 0xFF)
 
 #: Sonar readings per SIP that keep it under 200 bytes (MobileSim's limit).
@@ -196,6 +197,33 @@ def encode_encoder(packet: EncoderPacket) -> bytes:
         return encode_frame(ENCODER_PACKET, _ENCODER.pack(packet.left_ticks, packet.right_ticks))
     except struct.error as exc:
         raise PacketError(f"ENCODER field out of range: {exc}") from None
+
+
+#: Gyro ADC counts to deg/s before GyroScaler: 5 V over 1023 counts, 300 deg/s per 2.5 V (ARIA's ArAnalogGyro).
+GYRO_DEG_S_PER_COUNT = 5.0 / 1023.0 * 300.0 / 2.5
+#: The ADC reading of a gyro at rest, nominally mid-scale.
+GYRO_STILL_COUNT = 512
+_GYRO_READING = struct.Struct("<hB")
+
+
+@dataclass(frozen=True, slots=True)
+class GyroPacket:
+    """GYROpac: the analog gyro's raw readings since the last SIP, each (ADC rate count, temperature)."""
+
+    readings: tuple[tuple[int, int], ...]
+
+
+def parse_gyro(payload: bytes) -> GyroPacket:
+    """:raises PacketError: if the packet is shorter than its reading count says."""
+    if not payload or len(payload) < 1 + payload[0] * _GYRO_READING.size:
+        raise PacketError("GYRO packet truncated", payload)
+    n = payload[0]
+    return GyroPacket(tuple(_GYRO_READING.unpack_from(payload, 1 + k * _GYRO_READING.size) for k in range(n)))
+
+
+def encode_gyro(packet: GyroPacket) -> bytes:
+    body = bytes((len(packet.readings),)) + b"".join(_GYRO_READING.pack(r, t) for r, t in packet.readings)
+    return encode_frame(GYRO_PACKET, body)
 
 
 @dataclass

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 
 from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig, SyncState
@@ -180,3 +182,22 @@ def test_every_sip_is_delivered_once_in_order() -> None:
         assert robot.sips_dropped == 0
         xs = [s.sip for s in stamps]
         assert len(xs) == 8 and first.stamp <= stamps[0].stamp
+
+
+def test_gyro_packets_bias_learnt_at_rest_then_rate_measured() -> None:
+    from p3dx_driver.emulator.arcos_robot import GyroError
+
+    emu = ArcosEmulator(EmulatorConfig(gyro=GyroError(bias_deg_s=2.0, noise_deg_s=0.3), seed=4))
+    with P3dxRobot(LockstepLink(emu)) as robot:
+        robot.handshake()
+        assert robot.config is not None and robot.config.gyro_type == 1
+        for _ in range(100):  # 10 s at rest: the driver learns the still reading (the bias)
+            state = robot.read_state()
+        assert state.gyro_rad_s is not None and abs(math.degrees(state.gyro_rad_s)) < 0.6
+        robot.enable_motors(True)
+        robot.drive(0.0, math.radians(30))
+        rates = []
+        for _ in range(60):
+            state = robot.read_state()
+            rates.append(math.degrees(state.gyro_rad_s))
+        assert np.mean(rates[-20:]) == pytest.approx(30.0, abs=1.0)
