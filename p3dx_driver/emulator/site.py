@@ -8,6 +8,7 @@ of each beam. Both run unchanged under lockstep and under the real-time servers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -45,6 +46,10 @@ class Site:
             # Already in contact (a walker ran into us): allow moves that end clear, refuse the rest.
             return 0.0 if bool(world.collides(b, radius)) else 1.0
         return float(world.sweep(a, b, radius))
+
+    def laser_source(self, max_range: float) -> Callable[[float, np.ndarray], np.ndarray]:
+        """A range source for an emulated scanner of range ``max_range`` mounted on this robot."""
+        return lambda t, angles: self.laser_ranges(t, angles, max_range)
 
     def laser_ranges(self, t: float, angles: np.ndarray, max_range: float) -> np.ndarray:
         """True ranges (m, +inf for no return within ``max_range``) for beams at ``angles`` in the laser frame."""

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.sim.map_file import load_map
 from p3dx_driver.sim.world import World, default_world, generate_world
@@ -30,3 +32,21 @@ def load_world(spec: str) -> World:
     if spec.endswith((".yaml", ".yml")):
         return World.from_map(load_map(Path(spec)))
     raise ConfigError(f"unknown world {spec!r}: use 'default', 'procedural:SEED' or a map_server .yaml file")
+
+
+#: Clearance (m) the default start pose keeps from every wall.
+START_CLEARANCE_M = 0.5
+
+
+def default_start(world: World) -> tuple[float, float, float]:
+    """A start pose for when the user gives none: the free spot with 0.5 m clearance nearest the map's
+    lower-left corner, facing +x. Deterministic for a world.
+
+    :raises ConfigError: if the world has no such spot.
+    """
+    m = world.static_map
+    cells = np.argwhere(world.traversable(START_CLEARANCE_M))
+    if len(cells) == 0:
+        raise ConfigError("the world has no free spot with room for the robot")
+    iy, ix = cells[np.argmin(cells[:, 0] + cells[:, 1])]
+    return m.origin[0] + (ix + 0.5) * m.resolution, m.origin[1] + (iy + 0.5) * m.resolution, 0.0
