@@ -22,8 +22,8 @@ about 100 reads per second of fake time rather than one per sample. The configur
 the UART (5 bytes per standard sample, 84 per 32 express samples, 10 bits per byte): a real A1 at
 115200 cannot stream 360 standard samples at 10 Hz, and neither will this one.
 
-Truth comes from ``range_source(t, angles)`` (laser frame, REP-103 CCW radians -> metres, +inf for no
-return). The emulated scanner adds Gaussian noise, drops returns with ``dropout_prob`` (sent as the
+Truth comes from ``range_source(t, angles)`` (laser frame, REP-103 CCW radians in [-pi, pi) -> metres,
++inf for no return). The emulated scanner adds Gaussian noise, drops returns with ``dropout_prob`` (sent as the
 protocol's no-return code, distance 0), and sends 0 for anything outside [range_min, range_max] or
 beyond what the wire can carry (16.38 m). The helpers shared with the Hokuyo device live here too.
 """
@@ -197,6 +197,11 @@ class RplidarDevice:
         return self.mode is not None
 
     @property
+    def stream_start(self) -> float:
+        """When the running scan began (its revolutions start then, every 1/scan_rate_hz); nan when idle."""
+        return self._stream_t0 if self.mode is not None else math.nan
+
+    @property
     def motor_running(self) -> bool:
         """Whether the motor spins: by the PWM/rpm command if one was sent, else while scanning (DTR)."""
         cmd = self.motor_pwm if self.identity.pwm_board else self.motor_rpm if self.config.model == "S1" else None
@@ -366,7 +371,8 @@ class RplidarDevice:
     def _measure_mm(self, t: float, raw_deg: np.ndarray, limit_mm: int) -> np.ndarray:
         """Millimetres the scanner reports at raw angles (0 = no return)."""
         lim = self.config.limits
-        r = self.sampler.measure(t, -np.radians(raw_deg), lim.range_min, lim.range_max)
+        theta = np.mod(math.pi - np.radians(raw_deg), 2 * math.pi) - math.pi  # REP-103, in [-pi, pi)
+        r = self.sampler.measure(t, theta, lim.range_min, lim.range_max)
         mm = np.where(np.isfinite(r), np.round(r * 1000.0), 0.0)
         return np.where(mm < limit_mm, mm, 0.0)
 

@@ -11,8 +11,9 @@ Over any :class:`~p3dx_driver.transport.link.Link`: a real scanner via
 * :meth:`start`: motor on -- DTR de-asserted where the link has the line (A1, and A2/A3 without the PWM
   board), SET_MOTOR_PWM on A2/A3 that report the accessory board, MOTOR_SPEED_CTRL on S1 -- then SCAN
   (standard nodes) or EXPRESS_SCAN (capsules, ``express=True``).
-* A revolution is complete when the next one begins (start flag on a standard node; the angle wrap in
-  express mode). Its stamp is the link-clock time of its first sample: arrival time of the read that
+* A revolution is complete when the next one begins (start flag on a standard node; the raw angle
+  falling back by more than half a turn in express mode). A lost capsule costs its 32 samples, never
+  the angles of its neighbours: the last capsule step is used across the gap. Its stamp is the link-clock time of its first sample: arrival time of the read that
   brought it, minus the samples that followed it in that read times the sample period.
 * :meth:`stop`: STOP, then motor off (PWM/rpm 0, DTR asserted).
 """
@@ -20,10 +21,12 @@ Over any :class:`~p3dx_driver.transport.link.Link`: a real scanner via
 from __future__ import annotations
 
 import logging
+import math
+from dataclasses import replace
 
 import numpy as np
 
-from p3dx_driver.errors import LaserError
+from p3dx_driver.errors import LaserError, ProtocolError
 from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, LaserClient, set_dtr
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.transport.link import Link
@@ -37,6 +40,23 @@ QUERY_TRIES = 2
 OPTIONAL_QUERY_S = 0.2
 #: After RESET the core reboots and prints a banner (SDK waits similarly).
 RESET_WAIT_S = 0.5
+
+
+class _ResponseDecoder(rp.ResponseDecoder):
+    """The protocol decoder, surviving a capsule with a bad checksum.
+
+    Workaround: ``rp.ResponseDecoder`` catches only PacketError around ``Capsule.decode``, so the
+    ChecksumError of one flipped bit escapes ``feed`` and then recurs on every later call (the bad bytes
+    stay at the head of its buffer). Here it gets the same cure as a PacketError: drop one byte and
+    resynchronise. Remove once the codec is fixed (tests/lasers/test_rplidar_client.py, xfail tests).
+    """
+
+    def _step(self, out: list[rp.Answer]) -> bool:
+        try:
+            return super()._step(out)
+        except ProtocolError:
+            self._drop(1)
+            return True
 
 
 class RplidarClient(LaserClient):
@@ -65,7 +85,7 @@ class RplidarClient(LaserClient):
         self.sample_rate: rp.SampleRate | None = None
         self.limits: rp.ModelLimits = rp.MODELS[self.model or "A1"]
         self.pwm_board = False
-        self._decoder = rp.ResponseDecoder()
+        self._decoder = _ResponseDecoder()
         self._descriptor: rp.Descriptor | None = None
         self._received = 0  # bytes received during the current query
         self._pending_answer: type | None = None  # the answer class _query waits for
@@ -160,13 +180,15 @@ class RplidarClient(LaserClient):
 
     # ------------------------------------------------------------------ assembly
     def _reset_assembly(self) -> None:
-        self._decoder = rp.ResponseDecoder()
+        self._decoder = _ResponseDecoder()
         self._rev_angle: list[np.ndarray] = []
         self._rev_dist: list[np.ndarray] = []
         self._rev_quality: list[np.ndarray] = []
         self._rev_stamp: float | None = None
         self._last_stamp: float | None = None
         self._prev_capsule: rp.Capsule | None = None
+        self._capsule_step = 0  # last start-angle step between consecutive capsules, q6
+        self._last_angle = -math.inf  # raw angle of the last express sample
 
     def _sample_period(self) -> float:
         if self.sample_rate is not None:
@@ -188,8 +210,8 @@ class RplidarClient(LaserClient):
                 if a.start:
                     self._prev_capsule = None  # a new express session: do not pair across it
                 if self._prev_capsule is not None:
-                    angle, dist, new = rp.express_samples(self._prev_capsule, a)
-                    samples.append((angle, dist, np.where(dist > 0, rp.EXPRESS_QUALITY, 0.0), new))
+                    angle, dist = self._capsule_samples(self._prev_capsule, a)
+                    samples.append((angle, dist, np.where(dist > 0, rp.EXPRESS_QUALITY, 0.0), self._wraps(angle)))
                 self._prev_capsule = a
             elif self._pending_answer is not None and isinstance(a, self._pending_answer):
                 self._answer = a
@@ -211,6 +233,26 @@ class RplidarClient(LaserClient):
             self._finish_revolution()
             self._rev_stamp = now - (n - 1 - lo) * dt
             self._append_samples(angle, dist, quality, lo, cuts[k + 1] if k + 1 < len(cuts) else angle.size)
+
+    def _capsule_samples(self, capsule: rp.Capsule, following: rp.Capsule) -> tuple[np.ndarray, np.ndarray]:
+        """Angles (raw degrees) and mm of ``capsule``'s samples. If capsules were lost in between (the step
+        to ``following`` is far above the last one seen), the last step is used instead of spreading the
+        samples over the gap."""
+        full = 360 * 64
+        step = (following.start_angle_q6 - capsule.start_angle_q6) % full
+        if self._capsule_step and step > 1.5 * self._capsule_step:
+            following = replace(following, start_angle_q6=(capsule.start_angle_q6 + self._capsule_step) % full)
+        elif step > 0:
+            self._capsule_step = step
+        angle, dist, _ = rp.express_samples(capsule, following)
+        return angle, dist
+
+    def _wraps(self, angle: np.ndarray) -> np.ndarray:
+        """New-revolution flags: where the raw angle falls back by more than half a turn (across calls, so
+        a wrap inside a lost capsule is still seen at the next sample)."""
+        before = np.concatenate(([self._last_angle], angle[:-1]))
+        self._last_angle = float(angle[-1])
+        return angle < before - 180.0
 
     def _append_samples(self, angle: np.ndarray, dist: np.ndarray, quality: np.ndarray, lo: int, hi: int) -> None:
         if self._rev_stamp is not None and hi > lo:
@@ -237,7 +279,7 @@ class RplidarClient(LaserClient):
 
     def _query(self, request: rp.Request, answer: type, timeout: float):  # type: ignore[no-untyped-def]
         """Send a single-answer request and wait for its answer of class ``answer`` (None on timeout)."""
-        self._decoder = rp.ResponseDecoder()
+        self._decoder = _ResponseDecoder()
         self._received = 0
         self._pending_answer, self._answer = answer, None
         try:
@@ -258,5 +300,5 @@ class RplidarClient(LaserClient):
         self._write(rp.Request(rp.Command.STOP))
         self.clock.sleep(0.002)
         self._flush(max_s=max_s)
-        self._decoder = rp.ResponseDecoder()
+        self._decoder = _ResponseDecoder()
 
