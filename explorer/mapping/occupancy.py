@@ -15,6 +15,11 @@ Ray tracing is vectorised: every beam is sampled once per cell length along its 
 (samples past a beam's end collapse onto its end point), the touched cells are flagged in a scratch
 window around the sensor and each flagged cell gets exactly one update per scan, however many beams
 crossed it.
+
+Derived layers (the planner's costmap, IDLE's cell values) are kept up to date incrementally: every change
+to the grid is logged as a bounding box of cells with a version number, and a layer recomputes only the
+boxes logged since it last looked (:meth:`OccupancyGrid.changed_box`). Code that writes ``log_odds``
+directly must call :meth:`OccupancyGrid.mark_dirty` afterwards, or derived layers go stale.
 """
 
 from __future__ import annotations
@@ -109,6 +114,10 @@ class OccupancyGrid:
         dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
         keep = (dx * dx + dy * dy) * self.params.resolution**2 <= self.params.robot_radius**2
         self._disc = (dy[keep], dx[keep])
+        # Change log for derived layers: (version, iy0, iy1, ix0, ix1) in world cell indices, half-open.
+        self._version = 0
+        self._log: list[tuple[int, int, int, int, int]] = []
+        self._cache: dict = {}
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -168,6 +177,51 @@ class OccupancyGrid:
             grown[oy:oy + h, ox:ox + w] = self.log_odds
         self.log_odds, self._ix0, self._iy0 = grown, cx0, cy0
 
+    # ------------------------------------------------------------------ change tracking
+    #: log entries kept; a layer that looks less often than this rebuilds from scratch.
+    LOG_LENGTH = 512
+
+    @property
+    def version(self) -> int:
+        """Bumped by every change to the cells (and by :meth:`mark_dirty`)."""
+        return self._version
+
+    @property
+    def cache(self) -> dict:
+        """Per-grid store for derived layers (keyed by their owners); dropped with the grid."""
+        return self._cache
+
+    def mark_dirty(self, box: tuple[int, int, int, int] | None = None) -> None:
+        """Record that cells changed: ``box`` = (iy0, iy1, ix0, ix1) array indices, half-open, or the whole
+        grid when None. Call it after writing ``log_odds`` directly."""
+        h, w = self.log_odds.shape
+        y0, y1, x0, x1 = (0, h, 0, w) if box is None else box
+        y0, x0, y1, x1 = max(int(y0), 0), max(int(x0), 0), min(int(y1), h), min(int(x1), w)
+        if y1 <= y0 or x1 <= x0:
+            return
+        self._version += 1
+        self._log.append((self._version, y0 + self._iy0, y1 + self._iy0, x0 + self._ix0, x1 + self._ix0))
+        if len(self._log) > 2 * self.LOG_LENGTH:
+            del self._log[:-self.LOG_LENGTH]
+
+    def changed_box(self, since: int) -> tuple[int, int, int, int] | None:
+        """Array-index box (iy0, iy1, ix0, ix1), half-open, holding every cell changed after version
+        ``since``; None when nothing changed. When the log no longer reaches back that far, the whole grid."""
+        if since >= self._version:
+            return None
+        h, w = self.log_odds.shape
+        if not self._log or self._log[0][0] > since + 1:
+            return 0, h, 0, w
+        entries = np.array([e[1:] for e in self._log if e[0] > since])
+        y0, x0 = int(entries[:, 0].min()) - self._iy0, int(entries[:, 2].min()) - self._ix0
+        y1, x1 = int(entries[:, 1].max()) - self._iy0, int(entries[:, 3].max()) - self._ix0
+        return max(y0, 0), min(y1, h), max(x0, 0), min(x1, w)
+
+    @property
+    def cell_origin(self) -> tuple[int, int]:
+        """World cell index (iy, ix) of array cell [0, 0]; a multiple of ``chunk_cells``."""
+        return self._iy0, self._ix0
+
     # ------------------------------------------------------------------ update
     def update(self, scan: Scan, pose: Pose2D, laser_mount: Pose2D = (0.0, 0.0, 0.0)) -> None:
         """Fold one scan taken at robot ``pose`` (x m, y m, yaw rad, map frame) into the grid.
@@ -218,6 +272,7 @@ class OccupancyGrid:
         hit_cells = hit_cells.reshape(window.shape)
         window[hit_cells] = np.minimum(window[hit_cells] + np.float32(p.hit_log_odds),
                                        np.float32(p.max_log_odds))
+        self.mark_dirty((wy0, wy1, wx0, wx1))
         self.clear_footprint(x, y)
 
     def clear_footprint(self, x: float, y: float) -> None:
@@ -227,6 +282,8 @@ class OccupancyGrid:
         h, w = self.log_odds.shape
         ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
         self.log_odds[ys[ok], xs[ok]] = np.float32(self.params.min_log_odds)
+        r = int(self._disc[0].max(initial=0))
+        self.mark_dirty((iy - r, iy + r + 1, ix - r, ix + r + 1))
 
     # ------------------------------------------------------------------ views
     def occupied_mask(self) -> np.ndarray:
@@ -285,4 +342,5 @@ class OccupancyGrid:
                       np.where(occupancy_map.free_mask, base.min_log_odds, 0.0)).astype(np.float32)
         y0, x0 = iy0 - grid._iy0, ix0 - grid._ix0
         grid.log_odds[y0:y0 + h, x0:x0 + w] = lo
+        grid.mark_dirty((y0, y0 + h, x0, x0 + w))
         return grid

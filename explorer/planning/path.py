@@ -5,13 +5,27 @@ following the plan, not by pointing the local policy at it (fact sheet 3.8). We 
 
 Why a coarse planning grid: a 100 m x 100 m map at 0.05 m has 4 M cells, and even a C A* needs about half
 a second on it on a small CPU; at 0.2 m (250 k cells) it needs a few tens of milliseconds, and the path
-is string-pulled afterwards anyway. The coarse grid is a *sampled configuration space*: a coarse cell is
-blocked when an occupied fine cell lies within the robot radius of the coarse cell's centre, so a door
-that fits the robot stays open (a max-pool followed by inflation would close an 0.8 m door at 0.2 m).
+is string-pulled afterwards anyway. The coarse grid is an exactly sampled *configuration space*: a coarse
+cell is blocked when the centre of an occupied map cell lies closer than ``robot_radius`` to the coarse
+cell's centre, so a door that fits the robot stays open (a max-pool followed by inflation would close an
+0.8 m door at 0.2 m).
+
+Clearance guarantee. Distances are to the centres of occupied map cells. Two free coarse centres at most
+one diagonal step (0.28 m) apart both keep ``robot_radius`` (0.32 m) from every occupied centre, so the
+straight step between them keeps sqrt(0.32^2 - 0.14^2) = 0.288 m; ``clearance`` (0.28 m) is what every
+leg must keep. String-pulled legs are accepted only after an exact test (:func:`segments_clear`): a fine
+mask of the map cells within ``clearance`` + 0.048 m of an occupied centre finds the few samples where a
+leg comes near a wall, and there the distance from each nearby occupied centre to the segment itself is
+computed. A pulled path therefore keeps ``clearance`` along every leg except a first leg that starts at
+the robot's own, off-lattice position.
 
 The search is ``pyastar2d`` (C++ A*, 8-connected). Its diagonal steps cost the same as straight ones, so
-raw paths may zig-zag; string pulling with a line-of-sight test on the same blocked grid removes that,
-and path lengths are measured on the pulled polyline in metres.
+raw paths may zig-zag; string pulling removes that, and path lengths are measured on the pulled polyline
+in metres.
+
+The costmap is cached on the grid and updated incrementally: only the cells near the boxes the mapper
+logged since the last build are recomputed (:meth:`OccupancyGrid.changed_box`), with results identical
+to a build from scratch.
 """
 
 from __future__ import annotations
@@ -30,10 +44,14 @@ from p3dx_driver.errors import ConfigError
 class PlannerParams:
     """Planner settings.
 
-    :ivar robot_radius: inflation radius (m). P3-DX footprint radius 250 mm (AriaCoda ``p3dx-sh.p``) plus
-        5 cm (ours) for the sampling error of the coarse configuration space (<= 0.035 m) and half a map cell.
+    :ivar robot_radius: configuration-space radius (m): a planning cell is blocked when an occupied map
+        cell's centre is closer than this to its centre. P3-DX footprint radius 250 mm (AriaCoda
+        ``p3dx-sh.p``) plus 7 cm (ours) so that straight and diagonal steps between free cells keep
+        ``clearance`` (see the module notes); an axis-aligned 0.8 m door always stays open.
+    :ivar clearance: every planned leg keeps at least this from occupied map cell centres (m). Ours:
+        robot radius 0.25 m + 3 cm. Must not exceed sqrt(robot_radius^2 - plan_resolution^2 / 2).
     :ivar plan_resolution: planning cell (m); a whole multiple of the map resolution. Ours: 0.2 m, the
-        coarsest grid that still resolves a 0.8 m door for a 0.3 m radius, chosen by measurement.
+        coarsest grid that still resolves a 0.8 m door, chosen by measurement.
     :ivar unknown_cost: cost factor of crossing an unknown cell (free = 1). Ours: 2.0, so known corridors
         are preferred but a POI in unseen space is still reachable (move_base's ``allow_unknown`` default
         is true); ``math.inf`` makes unknown space impassable.
@@ -41,42 +59,58 @@ class PlannerParams:
         Ours: 0.6 m; the robot brushing a wall, or a POI placed at a laser gap next to one, still plans.
     """
 
-    robot_radius: float = 0.30
+    robot_radius: float = 0.32
+    clearance: float = 0.28
     plan_resolution: float = 0.2
     unknown_cost: float = 2.0
     snap_radius: float = 0.6
 
     def __post_init__(self) -> None:
-        if self.robot_radius < 0 or self.plan_resolution <= 0 or self.snap_radius < 0:
-            raise ConfigError("robot_radius and snap_radius must be >= 0, plan_resolution > 0")
+        if self.robot_radius < 0 or self.plan_resolution <= 0 or self.snap_radius < 0 or self.clearance < 0:
+            raise ConfigError("robot_radius, clearance and snap_radius must be >= 0, plan_resolution > 0")
         if not self.unknown_cost >= 1.0:
             raise ConfigError(f"unknown_cost must be >= 1 (or inf), got {self.unknown_cost!r}")
+        if self.clearance**2 > self.robot_radius**2 - 0.5 * self.plan_resolution**2 + 1e-12:
+            raise ConfigError(f"clearance {self.clearance} m is more than a diagonal step between free cells "
+                              f"keeps with robot_radius {self.robot_radius} m at {self.plan_resolution} m")
 
 
 @dataclass(frozen=True)
 class Costmap:
-    """The planning grid derived from one map snapshot.
+    """The planning grid derived from one map snapshot (its arrays are never modified afterwards).
 
-    :ivar blocked: bool (h, w), ``[iy, ix]`` row 0 at the bottom: centre within the robot radius of an
-        occupied map cell.
-    :ivar sight_blocked: bool (h, w): centre within robot radius + half a cell diagonal of an occupied
-        cell. Line-of-sight tests use it, so any point of a clear segment keeps the full robot radius.
+    :ivar blocked: bool (h, w), ``[iy, ix]`` row 0 at the bottom: centre closer than ``robot_radius`` to
+        an occupied map cell's centre.
     :ivar occupied: bool (h, w): some map cell of the block is occupied (walls, not inflated).
     :ivar known: bool (h, w): some map cell of the block has been observed.
     :ivar weights: float32 (h, w) A* step costs: 1 free, ``unknown_cost`` unknown, inf blocked.
     :ivar resolution: planning cell (m).
-    :ivar origin: world (x, y) of the lower-left corner of cell [0, 0].
+    :ivar origin: world (x, y) of the lower-left corner of cell [0, 0] (also of fine cell [0, 0]).
     :ivar unknown_cost: the cost factor unknown cells were given.
+    :ivar fine_occupied: bool (H, W) on the map grid: occupied map cells.
+    :ivar fine_near: bool (H, W) on the map grid: cell centre within ``clearance`` + ``fine_margin`` of an
+        occupied cell centre (where :func:`segments_clear` looks closer).
+    :ivar fine_resolution: map cell (m).
+    :ivar clearance: what :func:`segments_clear` demands (m).
     """
 
     blocked: np.ndarray
-    sight_blocked: np.ndarray
     occupied: np.ndarray
     known: np.ndarray
     weights: np.ndarray
     resolution: float
     origin: tuple[float, float]
     unknown_cost: float
+    fine_occupied: np.ndarray
+    fine_near: np.ndarray
+    fine_resolution: float
+    clearance: float
+
+    @property
+    def fine_margin(self) -> float:
+        """How far beyond ``clearance`` the fine mask reaches: half a cell diagonal plus half the
+        segment sampling step, so a sample outside the mask proves the segment near it clear."""
+        return self.fine_resolution * (math.sqrt(0.5) + 0.5 * _SAMPLE_STEP)
 
     def to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Planning cells ``(iy, ix)`` (int64, (..., 2)) of world points (..., 2); not clipped."""
@@ -98,13 +132,17 @@ class Costmap:
         return (c[..., 0] >= 0) & (c[..., 0] < h) & (c[..., 1] >= 0) & (c[..., 1] < w)
 
 
+#: segment sampling step of :func:`segments_clear`, in map cells.
+_SAMPLE_STEP = 0.5
+
+
 @dataclass(frozen=True)
 class Path:
     """A planned path.
 
     :ivar cells: world centres (N, 2) of the raw A* cells, start first.
-    :ivar waypoints: world points (M, 2), string-pulled: start, corners, goal; consecutive ones are in
-        line of sight on the costmap.
+    :ivar waypoints: world points (M, 2), string-pulled: start, corners, goal; every leg keeps
+        ``clearance`` from occupied cells (a first leg from an off-lattice start excepted).
     :ivar length: length of the waypoint polyline (m).
     """
 
@@ -113,8 +151,172 @@ class Path:
     length: float
 
 
-def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None) -> Costmap:
+# ---------------------------------------------------------------------- disc dilation
+def _disc_spans(radius_cells: float, factor: int, strict: bool) -> list[tuple[int, int, int]]:
+    """Offsets of the map cells near a query point, as rows ``(v, lo, hi)``: cell (f*I + v, f*J + u) for
+    lo <= u <= hi has its centre within ``radius_cells`` of the centre of block (I, J) of ``factor``
+    cells (``<`` when ``strict``, else ``<=``)."""
+    a = factor / 2.0 - 0.5
+    r2 = radius_cells * radius_cells
+    n = int(math.ceil(radius_cells)) + factor + 1
+    spans = []
+    for v in range(-n, n + 1):
+        us = [u for u in range(-n, n + 1)
+              if ((u - a) ** 2 + (v - a) ** 2 < r2 if strict else (u - a) ** 2 + (v - a) ** 2 <= r2)]
+        if us:
+            spans.append((v, min(us), max(us)))
+    return spans
+
+
+def _dilate(occ: np.ndarray, pad: int, factor: int, spans: list[tuple[int, int, int]],
+            out_shape: tuple[int, int]) -> np.ndarray:
+    """``out[I, J]`` = any ``occ[pad + f*I + v, pad + f*J + u]`` over ``spans``; ``occ`` must be padded
+    enough that every index is valid. Windowed ORs along x by doubling, then ORs of strided rows."""
+    hc, wc = out_shape
+    out = np.zeros(out_shape, dtype=bool)
+    if hc == 0 or wc == 0 or not spans:
+        return out
+    max_len = max(hi - lo + 1 for _, lo, hi in spans)
+    powers = {1: occ}
+    p = 1
+    while 2 * p <= max_len:
+        prev = powers[p]
+        powers[2 * p] = prev[:, :-p] | prev[:, p:]
+        p *= 2
+    rows: dict[tuple[int, int], np.ndarray] = {}
+    for v, lo, hi in spans:
+        key = (lo, hi)
+        if key not in rows:
+            length = hi - lo + 1
+            q = 1 << (length.bit_length() - 1)
+            pw = powers[q]
+            c0 = pad + lo
+            a = pw[:, c0:c0 + factor * (wc - 1) + 1:factor]
+            b = pw[:, c0 + length - q:c0 + length - q + factor * (wc - 1) + 1:factor]
+            rows[key] = a | b if length != q else a
+        r0 = pad + v
+        out |= rows[key][r0:r0 + factor * (hc - 1) + 1:factor]
+    return out
+
+
+def _region(a: np.ndarray, y0: int, y1: int, x0: int, x1: int, fill) -> np.ndarray:
+    """``a[y0:y1, x0:x1]`` with indices outside ``a`` filled with ``fill``."""
+    h, w = a.shape
+    out = np.full((y1 - y0, x1 - x0), fill, dtype=a.dtype)
+    sy0, sy1, sx0, sx1 = max(y0, 0), min(y1, h), max(x0, 0), min(x1, w)
+    if sy1 > sy0 and sx1 > sx0:
+        out[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = a[sy0:sy1, sx0:sx1]
+    return out
+
+
+# ---------------------------------------------------------------------- costmap
+class _CostmapLayer:
+    """The costmap of one grid for one :class:`PlannerParams`, kept in step with the grid's change log."""
+
+    def __init__(self, grid: OccupancyGrid, p: PlannerParams, factor: int) -> None:
+        self.p, self.f = p, factor
+        res = grid.resolution
+        self.coarse_spans = _disc_spans(p.robot_radius / res, factor, strict=True)
+        self.fine_radius = p.clearance + res * (math.sqrt(0.5) + 0.5 * _SAMPLE_STEP)
+        self.fine_spans = _disc_spans(self.fine_radius / res, 1, strict=False)
+        self.coarse_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.coarse_spans) + factor
+        self.fine_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.fine_spans) + 1
+        self.version = -1
+        self.cell_origin: tuple[int, int] | None = None
+        self.shape: tuple[int, int] | None = None
+        self.costmap: Costmap | None = None
+
+    def sync(self, grid: OccupancyGrid) -> Costmap:
+        h, w = grid.shape
+        f = self.f
+        if self.costmap is not None and (grid.cell_origin, grid.shape) != (self.cell_origin, self.shape):
+            oy, ox = self.cell_origin[0] - grid.cell_origin[0], self.cell_origin[1] - grid.cell_origin[1]
+            if oy % f or ox % f:
+                self.costmap = None  # the lattice moved: rebuild
+            else:
+                self._grow(grid, oy, ox)
+        if self.costmap is None:
+            box = (0, h, 0, w)
+        else:
+            box = grid.changed_box(self.version)
+        self.version, self.cell_origin, self.shape = grid.version, grid.cell_origin, grid.shape
+        if box is None:
+            return self.costmap
+        if self.costmap is None:
+            self.costmap = self._empty(grid)
+        self.costmap = self._update(grid, self.costmap, box)
+        return self.costmap
+
+    def _empty(self, grid: OccupancyGrid) -> Costmap:
+        h, w = grid.shape
+        hc, wc = -(-h // self.f), -(-w // self.f)
+        ox, oy = grid.origin
+        return Costmap(blocked=np.zeros((hc, wc), bool), occupied=np.zeros((hc, wc), bool),
+                       known=np.zeros((hc, wc), bool),
+                       weights=np.full((hc, wc), self.p.unknown_cost, dtype=np.float32),
+                       resolution=self.p.plan_resolution, origin=(ox, oy), unknown_cost=self.p.unknown_cost,
+                       fine_occupied=np.zeros((h, w), bool), fine_near=np.zeros((h, w), bool),
+                       fine_resolution=grid.resolution, clearance=self.p.clearance)
+
+    def _grow(self, grid: OccupancyGrid, oy: int, ox: int) -> None:
+        """Embed the old layer in the grown grid: new cells are unknown, which changes no old result."""
+        old, new = self.costmap, self._empty(grid)
+        assert old is not None
+        f = self.f
+        for name in ("fine_occupied", "fine_near"):
+            a = getattr(old, name)
+            getattr(new, name)[oy:oy + a.shape[0], ox:ox + a.shape[1]] = a
+        for name in ("blocked", "occupied", "known", "weights"):
+            a = getattr(old, name)
+            getattr(new, name)[oy // f:oy // f + a.shape[0], ox // f:ox // f + a.shape[1]] = a
+        self.costmap = new
+
+    def _update(self, grid: OccupancyGrid, cm: Costmap, box: tuple[int, int, int, int]) -> Costmap:
+        """A new Costmap equal to ``cm`` with everything depending on map cells in ``box`` recomputed."""
+        f, p = self.f, self.p
+        h, w = grid.shape
+        hc, wc = cm.blocked.shape
+        y0, y1, x0, x1 = box
+        lo = grid.log_odds
+        occ_thr, free_thr = grid.occupied_log_odds, grid.free_log_odds
+        fine_occupied = cm.fine_occupied.copy()
+        fine_occupied[y0:y1, x0:x1] = lo[y0:y1, x0:x1] > occ_thr
+        # Fine mask: cells within reach of the changed box.
+        r = self.fine_pad
+        ny0, ny1, nx0, nx1 = max(y0 - r, 0), min(y1 + r, h), max(x0 - r, 0), min(x1 + r, w)
+        src = _region(fine_occupied, ny0 - r, ny1 + r, nx0 - r, nx1 + r, False)
+        fine_near = cm.fine_near.copy()
+        fine_near[ny0:ny1, nx0:nx1] = _dilate(src, r, 1, self.fine_spans, (ny1 - ny0, nx1 - nx0))
+        # Coarse cells whose centre is within robot_radius of the changed box.
+        r = self.coarse_pad
+        cy0, cy1 = max((y0 - r) // f, 0), min(-(-(y1 + r) // f), hc)
+        cx0, cx1 = max((x0 - r) // f, 0), min(-(-(x1 + r) // f), wc)
+        src = _region(fine_occupied, f * cy0 - r, f * cy1 + r, f * cx0 - r, f * cx1 + r, False)
+        blocked = cm.blocked.copy()
+        blocked[cy0:cy1, cx0:cx1] = _dilate(src, r, f, self.coarse_spans, (cy1 - cy0, cx1 - cx0))
+        occ_blocks = _region(fine_occupied, f * cy0, f * cy1, f * cx0, f * cx1, False)
+        known_blocks = _region(lo, f * cy0, f * cy1, f * cx0, f * cx1, np.float32(0.0))
+        known_blocks = (known_blocks < free_thr) | (known_blocks > occ_thr)
+        occupied = cm.occupied.copy()
+        occupied[cy0:cy1, cx0:cx1] = _pool_any(occ_blocks, f)
+        known = cm.known.copy()
+        known[cy0:cy1, cx0:cx1] = _pool_any(known_blocks, f)
+        weights = cm.weights.copy()
+        wsub = np.where(known[cy0:cy1, cx0:cx1], np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
+        wsub[blocked[cy0:cy1, cx0:cx1]] = np.inf
+        weights[cy0:cy1, cx0:cx1] = wsub
+        return Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
+                       resolution=cm.resolution, origin=cm.origin, unknown_cost=cm.unknown_cost,
+                       fine_occupied=fine_occupied, fine_near=fine_near, fine_resolution=cm.fine_resolution,
+                       clearance=cm.clearance)
+
+
+def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None, *,
+                  incremental: bool = True) -> Costmap:
     """Sample the robot's configuration space of ``grid`` on the planning lattice.
+
+    The result is cached on the grid; later calls recompute only what the map changes since the last
+    call touched (``incremental=False`` builds from scratch; the result is the same either way).
 
     :raises ConfigError: when ``plan_resolution`` is not a whole multiple of the map resolution.
     """
@@ -123,41 +325,13 @@ def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None) -> C
     factor = round(p.plan_resolution / res)
     if factor < 1 or not math.isclose(factor * res, p.plan_resolution, rel_tol=1e-6):
         raise ConfigError(f"plan_resolution {p.plan_resolution} m is not a multiple of the map's {res} m")
-    occupied = grid.occupied_mask()
-    known = grid.free_mask() | occupied
-    h, w = occupied.shape
-    hc, wc = -(-h // factor), -(-w // factor)
-    if (hc * factor, wc * factor) != (h, w):
-        occupied = np.pad(occupied, ((0, hc * factor - h), (0, wc * factor - w)))
-        known = np.pad(known, ((0, hc * factor - h), (0, wc * factor - w)))
-    # Pool occupancy into sub-cells of half a planning cell, then test the sub-cells whose centres lie
-    # within the robot radius of each planning cell's centre: 4x fewer offsets than on the fine grid, at a
-    # position error of at most half a sub-cell diagonal (0.035 m at 0.05 m / 0.2 m).
-    sub = factor // 2 if factor % 2 == 0 else 1
-    pooled = _pool_any(occupied, sub)
-    k = factor // sub  # sub-cells per planning cell edge
-    sub_res = sub * res
-    sight_radius = p.robot_radius + p.plan_resolution / math.sqrt(2.0)
-    reach = int(math.ceil(sight_radius / sub_res)) + 1
-    padded = np.pad(pooled, reach)
-    blocked = np.zeros((hc, wc), dtype=bool)
-    ring = np.zeros((hc, wc), dtype=bool)
-    for u in range(-reach, k + reach):
-        du = (u + 0.5 - k / 2) * sub_res
-        for v in range(-reach, k + reach):
-            dv = (v + 0.5 - k / 2) * sub_res
-            d2 = du * du + dv * dv
-            if d2 <= p.robot_radius**2:
-                blocked |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
-            elif d2 <= sight_radius**2:
-                ring |= padded[reach + u: reach + u + hc * k: k, reach + v: reach + v + wc * k: k]
-    known_c = _pool_any(known, factor)
-    occupied_c = _pool_any(pooled, k)
-    weights = np.where(known_c, np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
-    weights[blocked] = np.inf
-    ox, oy = grid.origin
-    return Costmap(blocked=blocked, sight_blocked=blocked | ring, occupied=occupied_c, known=known_c, weights=weights, resolution=p.plan_resolution, origin=(ox, oy),
-                   unknown_cost=p.unknown_cost)
+    if not incremental:
+        return _CostmapLayer(grid, p, factor).sync(grid)
+    key = ("costmap", p)
+    layer = grid.cache.get(key)
+    if layer is None:
+        layer = grid.cache[key] = _CostmapLayer(grid, p, factor)
+    return layer.sync(grid)
 
 
 def _pool_any(mask: np.ndarray, factor: int) -> np.ndarray:
@@ -176,19 +350,91 @@ def _pool_any(mask: np.ndarray, factor: int) -> np.ndarray:
 
 
 def segment_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> bool:
-    """Whether the robot can follow the straight segment a -> b (world, m): no cell on it is within the
-    robot radius of a wall (:attr:`Costmap.sight_blocked`).
+    """Whether the robot can follow the straight segment a -> b (world, m): every point of it keeps at
+    least :attr:`Costmap.clearance` from the centre of every occupied map cell (exact, see
+    :func:`segments_clear`).
 
-    With ``known_only`` it must also cross no unknown cell: that is "free line of sight on our map".
-    Cells outside the costmap count as unknown. Sampled every half cell; a corner clipped between samples lies inside the inflation margin.
+    With ``known_only`` it must also cross no unknown planning cell: that is "free line of sight on our
+    map". Cells outside the costmap count as unknown.
     """
     return bool(segments_clear(costmap, np.asarray(a, float)[None], np.asarray(b, float)[None],
                                known_only=known_only)[0])
 
 
 def segments_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> np.ndarray:
-    """Vectorised :func:`segment_clear` for segments ``a[i] -> b[i]`` ((N, 2) each); bool (N,)."""
-    return _segments_avoid(costmap, costmap.sight_blocked, a, b, known_only=known_only)
+    """Vectorised :func:`segment_clear` for segments ``a[i] -> b[i]`` ((N, 2) each); bool (N,).
+
+    Each segment is sampled every half map cell. A sample whose map cell is outside
+    :attr:`Costmap.fine_near` has no occupied centre within ``clearance`` + half a sampling step (it is at
+    most half a cell diagonal from its cell's centre), so the stretch of segment around it is clear; for
+    the other samples the occupied centres around them are compared with the segment itself.
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    n = len(a)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    res = costmap.fine_resolution
+    step = _SAMPLE_STEP * res
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    counts = np.ceil(length / step).astype(np.int64) + 1
+    seg = np.repeat(np.arange(n), counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    k = np.arange(len(seg)) - first[seg]
+    t = k / np.maximum(counts[seg] - 1, 1)
+    pts = a[seg] + d[seg] * t[:, None]
+    ok = np.ones(n, dtype=bool)
+    if known_only:
+        c = costmap.to_cell(pts)
+        inside = costmap.inside(c)
+        known = np.zeros(len(seg), dtype=bool)
+        known[inside] = costmap.known[c[inside, 0], c[inside, 1]]
+        ok &= np.bincount(seg, weights=~known, minlength=n) == 0
+    # Fine cells of the samples (outside the grid nothing is occupied).
+    fh, fw = costmap.fine_near.shape
+    fx = np.floor((pts[:, 0] - costmap.origin[0]) / res).astype(np.int64)
+    fy = np.floor((pts[:, 1] - costmap.origin[1]) / res).astype(np.int64)
+    inside = (fy >= 0) & (fy < fh) & (fx >= 0) & (fx < fw) & ok[seg]
+    idx = np.nonzero(inside)[0]
+    idx = idx[costmap.fine_near[fy[idx], fx[idx]]]
+    if len(idx) == 0:
+        return ok
+    # Unique (segment, cell) pairs, then every occupied centre in the window around each.
+    key = np.unique(seg[idx] * (fh * fw) + fy[idx] * fw + fx[idx])
+    sg, cell = key // (fh * fw), key % (fh * fw)
+    cy, cx = cell // fw, cell % fw
+    r = int(math.ceil(costmap.clearance / res + math.sqrt(0.5) + 0.5 * _SAMPLE_STEP))
+    oy, ox = _window_offsets(r)
+    wy, wx = cy[:, None] + oy[None, :], cx[:, None] + ox[None, :]
+    win_in = (wy >= 0) & (wy < fh) & (wx >= 0) & (wx < fw)
+    occ = np.zeros(wy.shape, dtype=bool)
+    occ[win_in] = costmap.fine_occupied[wy[win_in], wx[win_in]]
+    pi, wi = np.nonzero(occ)
+    if len(pi) == 0:
+        return ok
+    s_id = sg[pi]
+    o = np.stack([costmap.origin[0] + (wx[pi, wi] + 0.5) * res, costmap.origin[1] + (wy[pi, wi] + 0.5) * res], -1)
+    # Distance from each occupied centre to its segment.
+    ab = d[s_id]
+    l2 = np.maximum(length[s_id] ** 2, 1e-18)
+    tt = np.clip(((o - a[s_id]) * ab).sum(axis=1) / l2, 0.0, 1.0)
+    near = o - (a[s_id] + ab * tt[:, None])
+    too_close = (near[:, 0] ** 2 + near[:, 1] ** 2) < costmap.clearance**2
+    ok[np.unique(s_id[too_close])] = False
+    return ok
+
+
+_WINDOWS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _window_offsets(r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (dy, dx) of the disc of radius ``r`` cells (plus one cell, for the centres' spread)."""
+    if r not in _WINDOWS:
+        dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+        keep = dy * dy + dx * dx <= (r + 1) ** 2
+        _WINDOWS[r] = (dy[keep], dx[keep])
+    return _WINDOWS[r]
 
 
 def _segments_avoid(costmap: Costmap, mask: np.ndarray, a: np.ndarray, b: np.ndarray, *,
@@ -245,11 +491,11 @@ def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray 
 
 
 def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
-    """Shorten a cell path to the points where it must turn (greedy farthest line of sight).
+    """Shorten a cell path to the points where it must turn (greedy farthest clear leg).
 
-    Only turning cells are candidates, which keeps this to a few vectorised tests per corner. Legs are
-    tested against the same configuration space A* searched (:attr:`Costmap.blocked`), so a leg is as
-    safe as the cells it replaces; the stricter sight mask is for choosing what the robot aims at. Unknown
+    Only turning cells are candidates, which keeps this to a few vectorised tests per corner. A leg is
+    accepted when it keeps ``clearance`` (:func:`segments_clear`); when none from a point does, the raw
+    cells to the next turning cell are kept, and those keep it by construction (module notes). Unknown
     cells may be crossed only where ``unknown_cost`` made them as cheap as free ones (weights all 1);
     otherwise a pulled segment must stay in known space or on the raw path.
     """
@@ -257,7 +503,7 @@ def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
     if len(pts) <= 2:
         return pts.copy()
     d = np.diff(pts, axis=0)
-    turn = np.any(d[1:] != d[:-1], axis=1)
+    turn = np.any(np.abs(d[1:] - d[:-1]) > 1e-9, axis=1)
     keys = np.concatenate([[0], np.nonzero(turn)[0] + 1, [len(pts) - 1]])
     cand = pts[keys]
     known_only = costmap.unknown_cost > 1.0
@@ -268,8 +514,8 @@ def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
         best, lo, span = i + 1, i + 2, 8
         while lo < len(cand):
             js = np.arange(lo, min(lo + span, len(cand)))
-            ok = _segments_avoid(costmap, costmap.blocked, np.repeat(cand[i][None], len(js), axis=0),
-                                 cand[js], known_only=known_only)
+            ok = segments_clear(costmap, np.repeat(cand[i][None], len(js), axis=0), cand[js],
+                                known_only=known_only)
             if not ok.any():
                 break
             best = int(js[np.nonzero(ok)[0].max()])
@@ -284,8 +530,10 @@ def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
 def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerParams | None = None) -> Path | None:
     """Shortest path start -> goal (world, m) on ``costmap``, or None when the goal is unreachable.
 
-    A blocked start or goal is first moved to the nearest free cell within ``snap_radius``; the path still
-    begins at ``start`` and ends at ``goal`` in the returned waypoints only when those are free.
+    A blocked start or goal is first moved to the nearest free cell within ``snap_radius``. The waypoints
+    always begin at ``start`` (the robot is there), followed by the start cell's centre unless the leg
+    from ``start`` onwards keeps the clearance; they end at ``goal`` when it is free and the
+    last leg into it keeps the clearance, else at the centre of the goal's planning cell.
     """
     p = params if params is not None else PlannerParams()
     s = snap_to_free(costmap, start, p.snap_radius)
@@ -302,9 +550,16 @@ def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerP
     world = costmap.to_world(cells)
     pulled = string_pull(costmap, world)
     start_xy, goal_xy = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
-    if is_free(costmap, start_xy):
-        pulled[0] = start_xy
+    known_only = costmap.unknown_cost > 1.0
     if is_free(costmap, goal_xy):
-        pulled[-1] = goal_xy
+        if len(pulled) == 1:
+            pulled = np.concatenate([pulled, goal_xy[None]])
+        elif segment_clear(costmap, pulled[-2], goal_xy, known_only=known_only):
+            pulled[-1] = goal_xy
+    if is_free(costmap, start_xy) and len(pulled) > 1 and \
+            segment_clear(costmap, start_xy, pulled[1], known_only=known_only):
+        pulled[0] = start_xy
+    elif not np.allclose(pulled[0], start_xy):
+        pulled = np.concatenate([start_xy[None], pulled])  # first to the start cell's (snapped) centre
     length = float(np.sum(np.hypot(*np.diff(pulled, axis=0).T))) if len(pulled) > 1 else 0.0
     return Path(cells=world, waypoints=pulled, length=length)

@@ -236,8 +236,13 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
     n_ok = len(dense) if clear.all() else max(int(np.argmin(clear)), 1)
     pick = dense[n_ok - 1]
     if float(np.hypot(*(pick - robot))) <= p.leg_reached_radius:
-        beyond = np.nonzero(arc > s[n_ok - 1])[0]  # nothing farther in sight: the next corner
-        pick = pts[beyond[0]] if len(beyond) else pts[-1]
+        # Nothing farther in sight: the next corner if the robot can drive to it straight (keeping the
+        # planner's clearance), else the corner the pick lies at, however close, so no corner is cut.
+        beyond = np.nonzero(arc > s[n_ok - 1])[0]
+        j = int(beyond[0]) if len(beyond) else len(pts) - 1
+        pick = pts[j]
+        if j > 1 and not segment_clear(costmap, robot, pick, known_only=True):
+            pick = pts[j - 1]
     if float(np.hypot(*(pick - pts[-1]))) < 1e-9:
         return target.copy()
     return pick.copy()

@@ -6,7 +6,7 @@ import numpy as np
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import nearest_frontier
-from explorer.planning.path import PlannerParams, _segments_avoid, build_costmap, plan, segment_clear
+from explorer.planning.path import PlannerParams, build_costmap, plan, segment_clear, segments_clear
 
 
 def _room_with_door(door: float) -> OccupancyGrid:
@@ -36,8 +36,8 @@ def test_path_goes_through_a_door_the_robot_fits():
     assert np.all((at_wall[:, 1] > 3.0) & (at_wall[:, 1] < 3.8))
     assert 6.0 < path.length < 9.5  # pulled: near the straight-line detour, not a zig-zag
     assert len(path.waypoints) <= 8  # start, a few corners through the door, goal
-    # Every leg keeps out of the inflated walls (the sight mask is stricter and closes 0.8 m doors).
-    legs = _segments_avoid(cm, cm.blocked, path.waypoints[:-1], path.waypoints[1:], known_only=False)
+    # Every leg keeps the clearance from the walls.
+    legs = segments_clear(cm, path.waypoints[:-1], path.waypoints[1:], known_only=False)
     assert legs.all()
 
 
