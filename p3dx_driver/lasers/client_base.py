@@ -14,7 +14,7 @@ Life cycle::
     laser.stop(); laser.close()        # or use ``with``
 
 A scanner that goes quiet (unplugged, hung, motor stalled) is noticed after :attr:`stall_timeout_s` of
-silence: :meth:`read_scan` raises :class:`ScannerStalled`. The next :meth:`read_scan` call tries to
+silence (the first data after a start or a recovery gets :attr:`startup_grace_s`, for the motor to spin up): :meth:`read_scan` raises :class:`ScannerStalled`. The next :meth:`read_scan` call tries to
 :meth:`recover` (reopen the link, restart streaming); while the scanner is still gone, each attempt
 fails within about :attr:`stall_timeout_s` with another :class:`ScannerStalled`, so a control loop hears
 back promptly every time and can keep the robot stopped meanwhile.
@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 #: No valid scan data for this long while streaming means the scanner has stopped (well inside 0.5 s,
 #: and more than two revolutions of the slowest supported rate, 10 Hz Hokuyo / 5.5 Hz RPLIDAR bursts).
 STALL_TIMEOUT_S = 0.3
+#: Grace for the first data after start()/recover(): a spinning-up motor (RPLIDAR: until rotation is
+#: stable; rplidar_ros allows 2 s for the first grab) sends nothing yet.
+STARTUP_GRACE_S = 2.0
 #: Complete scans kept for a slow reader; older ones are dropped (and counted) so a reader gets fresh data.
 MAX_PENDING_SCANS = 4
 #: How long the link must be quiet before a flush counts as done, and the longest a flush may take.
@@ -55,10 +58,13 @@ class LaserClient(ABC):
     #: Human name of the scanner family, used in messages ("RPLIDAR", "Hokuyo").
     kind: str = "laser"
 
-    def __init__(self, link: Link, *, stall_timeout_s: float = STALL_TIMEOUT_S, auto_recover: bool = True) -> None:
+    def __init__(self, link: Link, *, stall_timeout_s: float = STALL_TIMEOUT_S, auto_recover: bool = True,
+                 startup_grace_s: float = STARTUP_GRACE_S) -> None:
         self.link = link
         self.clock: Clock = link.clock
         self.stall_timeout_s = stall_timeout_s
+        self.startup_grace_s = startup_grace_s
+        self._awaiting_first = False  # no data yet since start()/recover(): the startup grace applies
         self.auto_recover = auto_recover
         self.connected = False
         #: True between :meth:`start` and :meth:`stop` (stays True while stalled: we still want data).
@@ -95,6 +101,7 @@ class LaserClient(ABC):
         self.streaming = True
         self.lost = False
         self._last_data = self.clock.now()
+        self._awaiting_first = True
 
     def read_scan(self, timeout: float = 1.0) -> Scan:
         """The next complete scan, oldest first.
@@ -113,12 +120,14 @@ class LaserClient(ABC):
         while not self._pending:
             now = self.clock.now()
             silent = now - self._last_data
-            if silent >= self.stall_timeout_s:
+            limit = self.startup_grace_s if self._awaiting_first else self.stall_timeout_s
+            if silent >= limit:
                 self._mark_lost()
-                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming: no data for {silent:.2f} s")
+                what = "sent no data since it was started" if self._awaiting_first else "stopped streaming"
+                raise ScannerStalled(f"{self.kind} on {self.url} {what}: no data for {silent:.2f} s")
             if now >= deadline:
                 raise LaserError(f"no complete scan from {self.kind} on {self.url} within {timeout:.2f} s")
-            wait = min(deadline, self._last_data + self.stall_timeout_s) - now
+            wait = min(deadline, self._last_data + limit) - now
             try:
                 data = self.link.read(max(0.0, wait) + 1e-6)
             except LinkError as exc:
@@ -146,6 +155,7 @@ class LaserClient(ABC):
         self.lost = False
         self.recoveries += 1
         self._last_data = self.clock.now()
+        self._awaiting_first = True
         log.info("%s on %s streams again (recovery #%d)", self.kind, self.url, self.recoveries)
 
     def stop(self) -> None:
@@ -196,6 +206,7 @@ class LaserClient(ABC):
 
     def _data_seen(self, now: float) -> None:
         self._last_data = now
+        self._awaiting_first = False
 
     def _deliver(self, scan: Scan) -> None:
         if len(self._pending) == self._pending.maxlen:

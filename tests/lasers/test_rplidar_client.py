@@ -424,3 +424,15 @@ def test_real_pty_session() -> None:
             assert not device.scanning
     finally:
         server.stop()
+
+
+def test_a_scan_that_never_begins_gets_the_spin_up_grace_then_fails_clearly() -> None:
+    device, link, laser = make("A2")
+    laser.connect()
+    laser.start()
+    device.motor_pwm = 0  # the motor never turns: the descriptor came, no samples follow
+    t0 = link.clock.now()
+    with pytest.raises(ScannerStalled) as exc:
+        laser.read_scan(timeout=5.0)
+    assert_one_line(exc, "sent no data since it was started")
+    assert 2.0 <= link.clock.now() - t0 <= 2.1

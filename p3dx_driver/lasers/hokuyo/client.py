@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 
 from p3dx_driver.errors import LaserError, ProtocolError
-from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, LaserClient
+from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, STARTUP_GRACE_S, LaserClient
 from p3dx_driver.lasers.hokuyo import protocol as scip
 from p3dx_driver.transport.link import Link
 
@@ -48,8 +48,9 @@ class HokuyoClient(LaserClient):
 
     def __init__(self, link: Link, *, model: str | None = None, start_step: int | None = None,
                  end_step: int | None = None, cluster: int = 1, stall_timeout_s: float = STALL_TIMEOUT_S,
-                 auto_recover: bool = True) -> None:
-        super().__init__(link, stall_timeout_s=stall_timeout_s, auto_recover=auto_recover)
+                 auto_recover: bool = True, startup_grace_s: float = STARTUP_GRACE_S) -> None:
+        super().__init__(link, stall_timeout_s=stall_timeout_s, auto_recover=auto_recover,
+                         startup_grace_s=startup_grace_s)
         if model is not None and model.upper() not in MODEL_PREFIXES:
             raise LaserError(f"unknown Hokuyo model {model!r}; known: {', '.join(MODEL_PREFIXES)}")
         self.model = model.upper() if model else None

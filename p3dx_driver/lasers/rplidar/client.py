@@ -27,7 +27,7 @@ from dataclasses import replace
 import numpy as np
 
 from p3dx_driver.errors import LaserError, ProtocolError
-from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, LaserClient, set_dtr
+from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, STARTUP_GRACE_S, LaserClient, set_dtr
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.transport.link import Link
 
@@ -72,8 +72,9 @@ class RplidarClient(LaserClient):
 
     def __init__(self, link: Link, *, model: str | None = None, express: bool = False, scan_rate_hz: float = 10.0,
                  motor_pwm: int = rp.DEFAULT_MOTOR_PWM, stall_timeout_s: float = STALL_TIMEOUT_S,
-                 auto_recover: bool = True) -> None:
-        super().__init__(link, stall_timeout_s=stall_timeout_s, auto_recover=auto_recover)
+                 auto_recover: bool = True, startup_grace_s: float = STARTUP_GRACE_S) -> None:
+        super().__init__(link, stall_timeout_s=stall_timeout_s, auto_recover=auto_recover,
+                         startup_grace_s=startup_grace_s)
         if model is not None and model.upper() not in rp.MODELS:
             raise LaserError(f"unknown RPLIDAR model {model!r}; known: {', '.join(rp.MODELS)}")
         self.model = model.upper() if model else None
