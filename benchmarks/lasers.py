@@ -76,6 +76,64 @@ def scip_figure() -> float:
     return _best_of(decode, 50) * 1e3
 
 
+def _client_assembly_ms(kind: str, **config) -> float:
+    """ms per complete scan for a client decoding and assembling a recorded device stream, fed in the
+    device's own bursts (10 ms for the RPLIDAR, one message per scan for the Hokuyo)."""
+    from p3dx_driver.clock import FakeClock
+    from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
+    from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice, circular_room
+    from p3dx_driver.lasers.hokuyo.client import HokuyoClient
+    from p3dx_driver.lasers.rplidar.client import RplidarClient
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    express = bool(config.pop("express", False))
+    if kind == "rplidar":
+        device = RplidarDevice(circular_room(3.0), RplidarConfig(**config))
+        make = lambda link: RplidarClient(link, express=express)  # noqa: E731
+    else:
+        device = HokuyoDevice(circular_room(3.0), HokuyoConfig(**config))
+        make = lambda link: HokuyoClient(link)  # noqa: E731
+    client = make(LockstepLink(device, FakeClock(), baud=device.baud))
+    client.connect()
+    client.start()
+    t = t0 = device.now
+    bursts = []
+    if kind == "rplidar":  # a fresh decoder needs the descriptor the stream began with
+        command = rp.Command.EXPRESS_SCAN if express else rp.Command.SCAN
+        bursts.append((rp.DESCRIPTORS[command].encode(), t))
+    while t < t0 + 5.0:  # 5 s of stream
+        t = device.next_event_time()
+        device.advance(t)
+        bursts.append((device.take_output(), t))
+
+    def run() -> int:
+        if kind == "rplidar":
+            client._reset_assembly()
+        client._pending.clear()
+        n = 0
+        for data, at in bursts:
+            client._feed(data, at)
+            n += len(client._pending)
+            client._pending.clear()
+        return n
+
+    scans = run()
+    assert scans > 0, "the recorded stream assembled no scan"
+    return _best_of(run, 5) * 1e3 / scans
+
+
+def _lockstep_scans_per_s(kind: str, n: int = 100, **config) -> float:
+    """Complete scans per wall-clock second through LockstepLink (emulated device + client)."""
+    from p3dx_driver.lasers.open_laser import open_laser
+
+    laser = open_laser(f"{kind}:lockstep://")
+    laser.start()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        laser.read_scan()
+    return n / (time.perf_counter() - t0)
+
+
 def main() -> None:
     rays, world = raycast_figure()
     print(
@@ -88,6 +146,13 @@ def main() -> None:
                 "raycast_batch_poses_x_beams": [64, 720],
                 "rplidar_decode_ms_per_720_beam_scan": round(rplidar_figure(), 4),
                 "scip_decode_ms_per_1081_step_scan": round(scip_figure(), 4),
+                "rplidar_client_scan_assembly_ms_per_720_sample_standard_scan": round(
+                    _client_assembly_ms("rplidar", model="A3", samples_per_rev=720, scan_rate_hz=5.0), 4),
+                "rplidar_client_scan_assembly_ms_per_720_sample_express_scan": round(
+                    _client_assembly_ms("rplidar", model="A3", express_samples_per_rev=720, express=True), 4),
+                "hokuyo_client_scan_ms_per_1081_step_scan": round(_client_assembly_ms("hokuyo", model="UTM-30LX"), 4),
+                "rplidar_lockstep_scans_per_s_a1_200_samples": round(_lockstep_scans_per_s("rplidar")),
+                "hokuyo_lockstep_scans_per_s_urg04lx_682_steps": round(_lockstep_scans_per_s("hokuyo")),
                 "nproc": os.cpu_count(),
             }
         )
