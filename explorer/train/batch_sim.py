@@ -140,26 +140,33 @@ class Atlas:
                 self.people[k, : len(p)] = p
                 self.people_valid[k, : len(p)] = True
         rng = np.random.default_rng([seed, 31])
+        # traversable() is exact clearance of cell centres: the robot disc fits there.
+        fits_all = self.world.traversable(config.robot_radius_m)
+        clear_all = self.world.traversable(config.endpoint_clearance_m)
         starts, goals = [], []
         for k, (spec, (oy, ox)) in enumerate(zip(specs, cell_offsets)):
-            s, g = self._pairs(spec.grid.shape, (oy, ox), config, rng)
+            s, g = self._pairs(spec.grid.shape, (oy, ox), config, rng, fits_all, clear_all)
             starts.append(s)
             goals.append(g)
         self.pool_start = np.stack(starts)
         self.pool_goal = np.stack(goals)
 
     def _pairs(
-        self, shape: tuple[int, int], offset: tuple[int, int], config: SimConfig, rng: np.random.Generator
+        self,
+        shape: tuple[int, int],
+        offset: tuple[int, int],
+        config: SimConfig,
+        rng: np.random.Generator,
+        fits_all: np.ndarray,
+        clear_all: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``pairs_per_world`` (start, waypoint) pairs in one world: clear endpoints, one component, in sight."""
         h, w = shape
         oy, ox = offset
         sub = (slice(oy, oy + h), slice(ox, ox + w))
         grid = self.world.static_map
-        # traversable() is exact clearance of cell centres: the robot disc fits; label() joins 4-neighbours.
-        fits = self.world.traversable(config.robot_radius_m)[sub]
-        comp, _ = label(fits)
-        clear = np.argwhere(self.world.traversable(config.endpoint_clearance_m)[sub])
+        comp, _ = label(fits_all[sub])  # 4-connected components of the cells the robot disc fits on
+        clear = np.argwhere(clear_all[sub])
         if len(clear) < 2:
             raise ValueError("a world has no room for start and waypoint")
         lo, hi = config.goal_distance_m

@@ -93,7 +93,7 @@ class RewardConfig:
 class TD3Config:
     """TD3 (Fujimoto et al. 2018) hyper-parameters."""
 
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = (128, 128)
     """Hidden layer widths of the actor and of each critic (ReLU)."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
@@ -131,8 +131,11 @@ class TrainConfig:
     """Upper bound on environment steps."""
     time_budget_s: float = 1800.0
     """Stop after this much wall time (s)."""
-    learning_starts: int = 20_000
+    learning_starts: int = 50_000
     """Environment steps of uniform random actions before learning starts."""
+    guide_fraction: float = 0.5
+    """During warm-up, this fraction of envs is driven by the noisy hand-coded guide
+    (:func:`explorer.train.td3.guide_actions`) instead of uniform random actions: replay pre-filling."""
     updates_per_step: int = 2
     """Gradient steps per batched simulator step (one step = n_envs transitions)."""
     n_train_worlds: int = 48

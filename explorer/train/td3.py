@@ -207,6 +207,24 @@ class TD3:
         self.updates = int(d["updates"])
 
 
+def guide_actions(obs: np.ndarray) -> np.ndarray:
+    """A hand-coded controller on the state alone (IR-SIM's HCM idea), used only to pre-fill the replay buffer.
+
+    Turns toward the waypoint, drives when roughly facing it, slows down for whatever is ahead and turns
+    toward the freer side when something is close. It succeeds often enough to show the critic what reaching
+    a waypoint is worth; the learned policy does not imitate it.
+    """
+    k = contract.N_SECTORS
+    bearing = np.arctan2(obs[:, k + 2], obs[:, k + 1])
+    ranges = obs[:, :k] * contract.MAX_RANGE_M
+    front = ranges[:, 7:13].min(axis=1)
+    right, left = ranges[:, : k // 2].min(axis=1), ranges[:, k // 2 :].min(axis=1)
+    w = np.clip(1.5 * bearing, -1.0, 1.0)
+    w = np.where(front < 0.7, np.where(left > right, 1.0, -1.0), w)
+    v = contract.V_MAX_M_S * np.clip(np.cos(bearing), 0.0, 1.0) ** 2 * np.clip((front - 0.45) / 1.0, 0.0, 1.0)
+    return np.c_[v, w]
+
+
 def load_actor(checkpoint: str | Path) -> tuple[Actor, dict[str, Any]]:
     """The deterministic actor and the run's metadata (config, seed, validation) from a checkpoint file."""
     d = torch.load(checkpoint, map_location="cpu", weights_only=False)
@@ -277,7 +295,11 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = 
     while env_steps < cfg.total_env_steps:
         # ALGO LOGIC: act, step, store
         if env_steps < cfg.learning_starts:
+            # warm-up: uniform random actions in some envs, the noisy hand-coded guide in the others
             actions = rng.uniform(ACTION_LOW, ACTION_HIGH, size=(sim.n, 2))
+            guided = np.arange(sim.n) < int(round(cfg.guide_fraction * sim.n))
+            noisy = guide_actions(obs) + rng.normal(0.0, 0.2, (sim.n, 2)) * (np.array(ACTION_HIGH) - ACTION_LOW) / 2
+            actions[guided] = np.clip(noisy, ACTION_LOW, ACTION_HIGH)[guided]
         else:
             frac = min(1.0, env_steps / max(cfg.td3.noise_decay_steps, 1))
             sigma = cfg.td3.exploration_noise + frac * (cfg.td3.exploration_noise_final - cfg.td3.exploration_noise)
