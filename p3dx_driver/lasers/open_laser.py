@@ -18,15 +18,18 @@ Examples: ``rplidar:/dev/ttyUSB1``, ``rplidar-a2:/dev/ttyUSB1``, ``rplidar-a3:/d
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
 
 from p3dx_driver.clock import Clock, FakeClock
-from p3dx_driver.emulator.rplidar_device import RangeSource, circular_room
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.hokuyo.client import MODEL_PREFIXES, HokuyoClient
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.lasers.rplidar.client import RplidarClient
 from p3dx_driver.transport.link import Link, open_link
+
+if TYPE_CHECKING:
+    from p3dx_driver.emulator.rplidar_device import RangeSource
 
 _SPEC = re.compile(r"^(?P<kind>[a-z]+)(?:-(?P<model>[a-z0-9-]+?))?(?P<express>-express)?:(?P<port>.+?)(?:@(?P<baud>\d+))?$")
 _HOKUYO = {name.lower(): name for name in MODEL_PREFIXES}
@@ -93,7 +96,7 @@ def open_laser(spec: str, *, clock: Clock | None = None, range_source: RangeSour
 def _emulated(kind: str, model: str | None, port: str, baud: int, clock: Clock | None,
               range_source: RangeSource | None) -> Link:
     from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
-    from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice
+    from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice, circular_room
     from p3dx_driver.transport.lockstep import LockstepLink
 
     if port != LOCKSTEP:
