@@ -29,9 +29,6 @@ def oval_room(t: float, angles: np.ndarray) -> np.ndarray:
     return 2.0 + 0.5 * np.sin(angles) + 0.25 * np.cos(2 * angles)
 
 
-#: Samples an express revolution may lack: the protocol decoder drops a capsule whose checksum is 0xA5
-#: (see test_capsule_with_checksum_a5_survives_the_stream_decoder, xfail until the codec is fixed).
-CAPSULE_BUG_LOSS = 32
 
 
 def lockstep(device, baud: int = 115200) -> LockstepLink:
@@ -84,7 +81,7 @@ def test_stream_of_scans_matches_truth_within_noise(express: bool) -> None:
     scans = [laser.read_scan() for _ in range(10)]
     per_rev = 400 if express else 200
     sizes = [s.angles.size for s in scans]
-    assert sizes.count(per_rev) >= 8 and min(sizes) >= per_rev - CAPSULE_BUG_LOSS, sizes
+    assert sizes.count(per_rev) >= 8 and min(sizes) >= per_rev - 1, sizes
     for scan in scans:
         assert np.all(np.diff(scan.angles) > 0) and scan.angles[0] >= -math.pi and scan.angles[-1] < math.pi
         assert np.all(np.isfinite(scan.ranges))
@@ -252,13 +249,10 @@ def test_reconnect_after_the_device_goes_away(power_cycle: bool) -> None:
     link.to_robot.cut = link.to_host.cut = False
     scans = [laser.read_scan() for _ in range(3)]
     assert laser.recoveries == 1 and device.mode == "express"
-    assert all(s.angles.size >= 400 - CAPSULE_BUG_LOSS for s in scans)
+    assert all(s.angles.size >= 400 - 1 for s in scans)
     assert scans[0].stamp > t_cut + 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="BUG in lasers.rplidar.protocol.ResponseDecoder: a capsule whose XOR "
-                   "checksum is 0xA5 begins with the bytes A5 5A, is taken for a response descriptor, fails its "
-                   "checks and is dropped (about 1 capsule in 256, i.e. 32 samples)")
 def test_capsule_with_checksum_a5_survives_the_stream_decoder() -> None:
     rng = np.random.default_rng(0)
     def capsule(check: int | None) -> rp.Capsule:
@@ -288,9 +282,6 @@ def test_link_errors_become_stalls_and_reopen_recovers() -> None:
     assert laser.recoveries == 1
 
 
-@pytest.mark.xfail(strict=True, reason="BUG in lasers.rplidar.protocol.ResponseDecoder: it catches only PacketError "
-                   "around Capsule.decode, so a capsule's ChecksumError (one flipped bit) escapes feed() and recurs "
-                   "on every later call; the client works around it with a subclass")
 def test_capsule_with_a_bad_checksum_does_not_escape_the_stream_decoder() -> None:
     cap = rp.Capsule(1000, False, np.full(32, 4000), np.zeros(32, dtype=np.int64)).encode()
     bad = cap[:10] + bytes((cap[10] ^ 0x04,)) + cap[11:]

@@ -42,23 +42,6 @@ OPTIONAL_QUERY_S = 0.2
 RESET_WAIT_S = 0.5
 
 
-class _ResponseDecoder(rp.ResponseDecoder):
-    """The protocol decoder, surviving a capsule with a bad checksum.
-
-    Workaround: ``rp.ResponseDecoder`` catches only PacketError around ``Capsule.decode``, so the
-    ChecksumError of one flipped bit escapes ``feed`` and then recurs on every later call (the bad bytes
-    stay at the head of its buffer). Here it gets the same cure as a PacketError: drop one byte and
-    resynchronise. Remove once the codec is fixed (tests/lasers/test_rplidar_client.py, xfail tests).
-    """
-
-    def _step(self, out: list[rp.Answer]) -> bool:
-        try:
-            return super()._step(out)
-        except ProtocolError:
-            self._drop(1)
-            return True
-
-
 class RplidarClient(LaserClient):
     """A Slamtec RPLIDAR (A1/A2/A3/S1) on a link.
 
@@ -86,7 +69,7 @@ class RplidarClient(LaserClient):
         self.sample_rate: rp.SampleRate | None = None
         self.limits: rp.ModelLimits = rp.MODELS[self.model or "A1"]
         self.pwm_board = False
-        self._decoder = _ResponseDecoder()
+        self._decoder = rp.ResponseDecoder()
         self._descriptor: rp.Descriptor | None = None
         self._received = 0  # bytes received during the current query
         self._pending_answer: type | None = None  # the answer class _query waits for
@@ -181,7 +164,7 @@ class RplidarClient(LaserClient):
 
     # ------------------------------------------------------------------ assembly
     def _reset_assembly(self) -> None:
-        self._decoder = _ResponseDecoder()
+        self._decoder = rp.ResponseDecoder()
         self._rev_angle: list[np.ndarray] = []
         self._rev_dist: list[np.ndarray] = []
         self._rev_quality: list[np.ndarray] = []
@@ -280,7 +263,7 @@ class RplidarClient(LaserClient):
 
     def _query(self, request: rp.Request, answer: type, timeout: float):  # type: ignore[no-untyped-def]
         """Send a single-answer request and wait for its answer of class ``answer`` (None on timeout)."""
-        self._decoder = _ResponseDecoder()
+        self._decoder = rp.ResponseDecoder()
         self._received = 0
         self._pending_answer, self._answer = answer, None
         try:
@@ -301,5 +284,5 @@ class RplidarClient(LaserClient):
         self._write(rp.Request(rp.Command.STOP))
         self.clock.sleep(0.002)
         self._flush(max_s=max_s)
-        self._decoder = _ResponseDecoder()
+        self._decoder = rp.ResponseDecoder()
 

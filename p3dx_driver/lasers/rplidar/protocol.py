@@ -18,7 +18,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from p3dx_driver.errors import ChecksumError, PacketError
+from p3dx_driver.errors import ChecksumError, PacketError, ProtocolError
 from p3dx_driver.lasers.scan import Scan
 
 SYNC = 0xA5
@@ -434,6 +434,17 @@ class ResponseDecoder:
 
     def _step(self, out: list[Answer]) -> bool:
         buf = self._buf
+        cur = self._current
+        if (cur is not None and cur.multi and cur.data_type == AnswerType.MEASUREMENT_CAPSULED
+                and len(buf) >= CAPSULE_LEN and buf[:2] == DESCRIPTOR_SYNC):
+            # One capsule in 256 has checksum 0xA5 and so starts with the descriptor's A5 5A: while capsules
+            # stream, a packet that is a valid capsule (sync nibbles and checksum) is taken as one.
+            try:
+                out.append(Capsule.decode(bytes(buf[:CAPSULE_LEN])))
+                del buf[:CAPSULE_LEN]
+                return True
+            except ProtocolError:
+                pass
         if len(buf) >= 2 and buf[:2] == DESCRIPTOR_SYNC:
             if len(buf) < DESCRIPTOR_LEN:
                 return False
@@ -468,7 +479,7 @@ class ResponseDecoder:
             if desc.data_type == AnswerType.MEASUREMENT_CAPSULED and desc.length == CAPSULE_LEN:
                 try:
                     out.append(Capsule.decode(bytes(buf[:CAPSULE_LEN])))
-                except PacketError:
+                except ProtocolError:  # bad sync nibbles or checksum: resynchronise
                     self._drop(1)
                     return True
                 del buf[:CAPSULE_LEN]
