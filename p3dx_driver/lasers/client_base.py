@@ -236,20 +236,7 @@ class LaserClient(ABC):
 
 
 def set_dtr(link: Link, value: bool) -> bool:
-    """Drive the link's DTR line where it has one (an RPLIDAR A1's motor enable); False where it has none.
-
-    Uses ``link.set_dtr(value)`` if the link offers it; otherwise the pyserial port behind a
-    :class:`~p3dx_driver.transport.serial_link.SerialLink`. A pty has no modem lines and refuses quietly.
-    """
+    """Drive the link's DTR line where it has one (an RPLIDAR A1's motor enable); False where it has none
+    (lockstep links, TCP, a pty)."""
     setter = getattr(link, "set_dtr", None)
-    try:
-        if callable(setter):
-            setter(value)
-            return True
-        port = getattr(link, "_port", None)  # SerialLink has no public DTR hook (yet)
-        if port is not None and hasattr(port, "dtr"):
-            port.dtr = value
-            return True
-    except Exception as exc:  # pyserial raises SerialException/OSError/termios errors on a pty  # noqa: BLE001
-        log.debug("cannot set DTR on %s: %s", link.url, exc)
-    return False
+    return bool(setter(value)) if callable(setter) else False

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import errno
+import logging
 import os
 import re
+import termios
 
 import serial
 
 from p3dx_driver.clock import RealClock
 from p3dx_driver.errors import ConfigError, LinkError
+
+log = logging.getLogger(__name__)
 
 #: Baud rate every Pioneer controller listens at after power-up and after CLOSE.
 DEFAULT_BAUD = 9600
@@ -58,6 +62,17 @@ class SerialLink:
     def set_baudrate(self, baud: int) -> None:
         if self.is_serial and self._port is not None:
             self._port.baudrate = baud
+
+    def set_dtr(self, value: bool) -> bool:
+        """Drive the DTR modem line (an RPLIDAR A1's motor enable); False where the port has none (TCP, a pty)."""
+        if not self.is_serial or self._port is None:
+            return False
+        try:
+            self._port.dtr = value
+            return True
+        except (serial.SerialException, OSError, termios.error) as exc:
+            log.debug("cannot set DTR on %s: %s", self.url, exc)
+            return False
 
     def write(self, data: bytes) -> None:
         port = self._require()
