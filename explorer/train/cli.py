@@ -40,14 +40,12 @@ def evaluate_onnx(
     """Evaluate an ONNX model over ``episodes`` episodes spread evenly over unseen worlds."""
     from explorer.policy.onnx_policy import OnnxPolicy
     from explorer.train.batch_sim import Atlas
-    from explorer.train.config import SimConfig
+    from explorer.train.config import EVAL_SEED_BASE, SimConfig, from_dict
     from explorer.train.evaluate import eval_specs, run_episodes
 
     policy = OnnxPolicy(model)
     sim_cfg = SimConfig(n_envs=n_envs)
     if "training" in policy.card and "sim" in policy.card["training"]:
-        from explorer.train.config import from_dict
-
         sim_cfg = dataclasses.replace(from_dict(policy.card["training"]).sim, n_envs=n_envs)
     specs = eval_specs(sim_cfg, n_procedural, map_dir, seed)
     atlas = Atlas(specs, sim_cfg, seed=seed)
@@ -57,7 +55,7 @@ def evaluate_onnx(
     out.update(
         worlds=atlas.names,
         seed=seed,
-        procedural_seed_base=__import__("explorer.train.config", fromlist=["EVAL_SEED_BASE"]).EVAL_SEED_BASE,
+        procedural_seed_base=EVAL_SEED_BASE,
         map_dir=str(map_dir) if map_dir else None,
         wall_s=round(time.monotonic() - t0, 1),
     )
