@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pyastar2d
@@ -92,6 +93,10 @@ class Costmap:
         occupied cell centre (where :func:`segments_clear` looks closer).
     :ivar fine_resolution: map cell (m).
     :ivar clearance: what :func:`segments_clear` demands (m).
+    :ivar wall_near: bool (h, w): centre closer than ``clearance`` + half a cell diagonal + half the coarse
+        sampling step to an occupied centre; a coarse sample outside it proves its stretch of segment clear.
+    :ivar wall_deep: bool (h, w): centre closer than ``clearance`` - half a cell diagonal to an occupied
+        centre; a segment through such a cell is not clear.
     """
 
     blocked: np.ndarray
@@ -105,6 +110,14 @@ class Costmap:
     fine_near: np.ndarray
     fine_resolution: float
     clearance: float
+    wall_near: np.ndarray
+    wall_deep: np.ndarray
+
+    @cached_property
+    def sight_code(self) -> np.ndarray:
+        """uint8 (h, w) for the coarse pass of :func:`segments_clear`: 1 deep, 2 near, 4 unknown."""
+        return (self.wall_deep.view(np.uint8) | (self.wall_near.view(np.uint8) << 1)
+                | ((~self.known).view(np.uint8) << 2))
 
     @property
     def fine_margin(self) -> float:
@@ -168,15 +181,16 @@ def _disc_spans(radius_cells: float, factor: int, strict: bool) -> list[tuple[in
     return spans
 
 
-def _dilate(occ: np.ndarray, pad: int, factor: int, spans: list[tuple[int, int, int]],
-            out_shape: tuple[int, int]) -> np.ndarray:
-    """``out[I, J]`` = any ``occ[pad + f*I + v, pad + f*J + u]`` over ``spans``; ``occ`` must be padded
-    enough that every index is valid. Windowed ORs along x by doubling, then ORs of strided rows."""
+def _dilate(occ: np.ndarray, pad: int, factor: int, span_sets: list[list[tuple[int, int, int]]],
+            out_shape: tuple[int, int]) -> list[np.ndarray]:
+    """For each span set, ``out[I, J]`` = any ``occ[pad + f*I + v, pad + f*J + u]`` over its spans;
+    ``occ`` must be padded enough that every index is valid. Windowed ORs along x by doubling (shared by
+    the span sets), then ORs of strided rows."""
     hc, wc = out_shape
-    out = np.zeros(out_shape, dtype=bool)
-    if hc == 0 or wc == 0 or not spans:
-        return out
-    max_len = max(hi - lo + 1 for _, lo, hi in spans)
+    outs = [np.zeros(out_shape, dtype=bool) for _ in span_sets]
+    if hc == 0 or wc == 0:
+        return outs
+    max_len = max((hi - lo + 1 for spans in span_sets for _, lo, hi in spans), default=1)
     powers = {1: occ}
     p = 1
     while 2 * p <= max_len:
@@ -184,19 +198,20 @@ def _dilate(occ: np.ndarray, pad: int, factor: int, spans: list[tuple[int, int, 
         powers[2 * p] = prev[:, :-p] | prev[:, p:]
         p *= 2
     rows: dict[tuple[int, int], np.ndarray] = {}
-    for v, lo, hi in spans:
-        key = (lo, hi)
-        if key not in rows:
-            length = hi - lo + 1
-            q = 1 << (length.bit_length() - 1)
-            pw = powers[q]
-            c0 = pad + lo
-            a = pw[:, c0:c0 + factor * (wc - 1) + 1:factor]
-            b = pw[:, c0 + length - q:c0 + length - q + factor * (wc - 1) + 1:factor]
-            rows[key] = a | b if length != q else a
-        r0 = pad + v
-        out |= rows[key][r0:r0 + factor * (hc - 1) + 1:factor]
-    return out
+    for out, spans in zip(outs, span_sets):
+        for v, lo, hi in spans:
+            key = (lo, hi)
+            if key not in rows:
+                length = hi - lo + 1
+                q = 1 << (length.bit_length() - 1)
+                pw = powers[q]
+                c0 = pad + lo
+                a = pw[:, c0:c0 + factor * (wc - 1) + 1:factor]
+                b = pw[:, c0 + length - q:c0 + length - q + factor * (wc - 1) + 1:factor]
+                rows[key] = a | b if length != q else a
+            r0 = pad + v
+            out |= rows[key][r0:r0 + factor * (hc - 1) + 1:factor]
+    return outs
 
 
 def _region(a: np.ndarray, y0: int, y1: int, x0: int, x1: int, fill) -> np.ndarray:
@@ -219,12 +234,17 @@ class _CostmapLayer:
         self.coarse_spans = _disc_spans(p.robot_radius / res, factor, strict=True)
         self.fine_radius = p.clearance + res * (math.sqrt(0.5) + 0.5 * _SAMPLE_STEP)
         self.fine_spans = _disc_spans(self.fine_radius / res, 1, strict=False)
-        self.coarse_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.coarse_spans) + factor
+        half_diag = math.sqrt(0.5) * p.plan_resolution
+        self.near_spans = _disc_spans((p.clearance + half_diag + 0.5 * _SAMPLE_STEP * p.plan_resolution) / res,
+                                      factor, strict=True)
+        self.deep_spans = _disc_spans(max(p.clearance - half_diag, 0.0) / res, factor, strict=True)
+        self.coarse_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.near_spans) + factor
         self.fine_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.fine_spans) + 1
         self.version = -1
         self.cell_origin: tuple[int, int] | None = None
         self.shape: tuple[int, int] | None = None
         self.costmap: Costmap | None = None
+        self.fine_known: np.ndarray | None = None  # bool (H, W): observed map cells
 
     def sync(self, grid: OccupancyGrid) -> Costmap:
         h, w = grid.shape
@@ -244,6 +264,7 @@ class _CostmapLayer:
             return self.costmap
         if self.costmap is None:
             self.costmap = self._empty(grid)
+            self.fine_known = np.zeros((h, w), dtype=bool)
         self.costmap = self._update(grid, self.costmap, box)
         return self.costmap
 
@@ -256,7 +277,8 @@ class _CostmapLayer:
                        weights=np.full((hc, wc), self.p.unknown_cost, dtype=np.float32),
                        resolution=self.p.plan_resolution, origin=(ox, oy), unknown_cost=self.p.unknown_cost,
                        fine_occupied=np.zeros((h, w), bool), fine_near=np.zeros((h, w), bool),
-                       fine_resolution=grid.resolution, clearance=self.p.clearance)
+                       fine_resolution=grid.resolution, clearance=self.p.clearance,
+                       wall_near=np.zeros((hc, wc), bool), wall_deep=np.zeros((hc, wc), bool))
 
     def _grow(self, grid: OccupancyGrid, oy: int, ox: int) -> None:
         """Embed the old layer in the grown grid: new cells are unknown, which changes no old result."""
@@ -266,7 +288,10 @@ class _CostmapLayer:
         for name in ("fine_occupied", "fine_near"):
             a = getattr(old, name)
             getattr(new, name)[oy:oy + a.shape[0], ox:ox + a.shape[1]] = a
-        for name in ("blocked", "occupied", "known", "weights"):
+        known = np.zeros(grid.shape, dtype=bool)
+        known[oy:oy + self.fine_known.shape[0], ox:ox + self.fine_known.shape[1]] = self.fine_known
+        self.fine_known = known
+        for name in ("blocked", "occupied", "known", "weights", "wall_near", "wall_deep"):
             a = getattr(old, name)
             getattr(new, name)[oy // f:oy // f + a.shape[0], ox // f:ox // f + a.shape[1]] = a
         self.costmap = new
@@ -277,26 +302,35 @@ class _CostmapLayer:
         h, w = grid.shape
         hc, wc = cm.blocked.shape
         y0, y1, x0, x1 = box
-        lo = grid.log_odds
-        occ_thr, free_thr = grid.occupied_log_odds, grid.free_log_odds
+        lo = grid.log_odds[y0:y1, x0:x1]
+        new_occ = lo > grid.occupied_log_odds
+        new_known = new_occ | (lo < grid.free_log_odds)
+        # Everything derived depends on these two masks only: shrink the box to where they changed.
+        changed = (new_occ != cm.fine_occupied[y0:y1, x0:x1]) | (new_known != self.fine_known[y0:y1, x0:x1])
+        rows, cols = np.nonzero(changed.any(axis=1))[0], np.nonzero(changed.any(axis=0))[0]
+        if len(rows) == 0:
+            return cm
+        self.fine_known[y0:y1, x0:x1] = new_known
         fine_occupied = cm.fine_occupied.copy()
-        fine_occupied[y0:y1, x0:x1] = lo[y0:y1, x0:x1] > occ_thr
+        fine_occupied[y0:y1, x0:x1] = new_occ
+        y0, y1, x0, x1 = y0 + int(rows[0]), y0 + int(rows[-1]) + 1, x0 + int(cols[0]), x0 + int(cols[-1]) + 1
         # Fine mask: cells within reach of the changed box.
         r = self.fine_pad
         ny0, ny1, nx0, nx1 = max(y0 - r, 0), min(y1 + r, h), max(x0 - r, 0), min(x1 + r, w)
         src = _region(fine_occupied, ny0 - r, ny1 + r, nx0 - r, nx1 + r, False)
         fine_near = cm.fine_near.copy()
-        fine_near[ny0:ny1, nx0:nx1] = _dilate(src, r, 1, self.fine_spans, (ny1 - ny0, nx1 - nx0))
+        fine_near[ny0:ny1, nx0:nx1] = _dilate(src, r, 1, [self.fine_spans], (ny1 - ny0, nx1 - nx0))[0]
         # Coarse cells whose centre is within robot_radius of the changed box.
         r = self.coarse_pad
         cy0, cy1 = max((y0 - r) // f, 0), min(-(-(y1 + r) // f), hc)
         cx0, cx1 = max((x0 - r) // f, 0), min(-(-(x1 + r) // f), wc)
         src = _region(fine_occupied, f * cy0 - r, f * cy1 + r, f * cx0 - r, f * cx1 + r, False)
-        blocked = cm.blocked.copy()
-        blocked[cy0:cy1, cx0:cx1] = _dilate(src, r, f, self.coarse_spans, (cy1 - cy0, cx1 - cx0))
+        b_sub, n_sub, d_sub = _dilate(src, r, f, [self.coarse_spans, self.near_spans, self.deep_spans],
+                                      (cy1 - cy0, cx1 - cx0))
+        blocked, wall_near, wall_deep = cm.blocked.copy(), cm.wall_near.copy(), cm.wall_deep.copy()
+        blocked[cy0:cy1, cx0:cx1], wall_near[cy0:cy1, cx0:cx1], wall_deep[cy0:cy1, cx0:cx1] = b_sub, n_sub, d_sub
         occ_blocks = _region(fine_occupied, f * cy0, f * cy1, f * cx0, f * cx1, False)
-        known_blocks = _region(lo, f * cy0, f * cy1, f * cx0, f * cx1, np.float32(0.0))
-        known_blocks = (known_blocks < free_thr) | (known_blocks > occ_thr)
+        known_blocks = _region(self.fine_known, f * cy0, f * cy1, f * cx0, f * cx1, False)
         occupied = cm.occupied.copy()
         occupied[cy0:cy1, cx0:cx1] = _pool_any(occ_blocks, f)
         known = cm.known.copy()
@@ -308,7 +342,7 @@ class _CostmapLayer:
         return Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
                        resolution=cm.resolution, origin=cm.origin, unknown_cost=cm.unknown_cost,
                        fine_occupied=fine_occupied, fine_near=fine_near, fine_resolution=cm.fine_resolution,
-                       clearance=cm.clearance)
+                       clearance=cm.clearance, wall_near=wall_near, wall_deep=wall_deep)
 
 
 def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None, *,
@@ -364,57 +398,103 @@ def segment_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only:
 def segments_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only: bool) -> np.ndarray:
     """Vectorised :func:`segment_clear` for segments ``a[i] -> b[i]`` ((N, 2) each); bool (N,).
 
-    Each segment is sampled every half map cell. A sample whose map cell is outside
-    :attr:`Costmap.fine_near` has no occupied centre within ``clearance`` + half a sampling step (it is at
-    most half a cell diagonal from its cell's centre), so the stretch of segment around it is clear; for
-    the other samples the occupied centres around them are compared with the segment itself.
+    Exact, in three steps. Samples every half planning cell: one in a :attr:`Costmap.wall_deep` cell
+    rejects its segment; one outside :attr:`Costmap.wall_near` proves its stretch clear. The remaining
+    stretches are resampled every half map cell: a sample outside :attr:`Costmap.fine_near` has no
+    occupied centre within ``clearance`` + half a step, so its stretch is clear; around the others the
+    occupied centres are compared with the segment itself.
     """
     a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
     b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
     n = len(a)
     if n == 0:
         return np.zeros(0, dtype=bool)
-    res = costmap.fine_resolution
-    step = _SAMPLE_STEP * res
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
-    counts = np.ceil(length / step).astype(np.int64) + 1
-    seg = np.repeat(np.arange(n), counts)
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    k = np.arange(len(seg)) - first[seg]
-    t = k / np.maximum(counts[seg] - 1, 1)
-    pts = a[seg] + d[seg] * t[:, None]
     ok = np.ones(n, dtype=bool)
-    if known_only:
-        c = costmap.to_cell(pts)
-        inside = costmap.inside(c)
-        known = np.zeros(len(seg), dtype=bool)
-        known[inside] = costmap.known[c[inside, 0], c[inside, 1]]
-        ok &= np.bincount(seg, weights=~known, minlength=n) == 0
-    # Fine cells of the samples (outside the grid nothing is occupied).
+    # Coarse pass: one lookup per sample in the packed deep / near / unknown code, in growing chunks
+    # from the segments' starts, so a segment rejected early (a wall) costs no samples beyond it.
+    step = _SAMPLE_STEP * costmap.resolution
+    counts = np.ceil(length / step).astype(np.int64) + 1
+    h, w = costmap.blocked.shape
+    inv = 1.0 / costmap.resolution
+    code_map = costmap.sight_code.ravel()
+    # Sample k of a segment, in planning-cell units: start + k * step_vector.
+    ax, ay = (a[:, 0] - costmap.origin[0]) * inv, (a[:, 1] - costmap.origin[1]) * inv
+    per = 1.0 / np.maximum(counts - 1, 1)
+    sx, sy = d[:, 0] * inv * per, d[:, 1] * inv * per
+    reject = 5 if known_only else 1
+    near_seg, near_t = [], []
+    k0, chunk = 0, 32
+    while True:
+        legs = np.nonzero(ok & (counts > k0))[0]
+        if len(legs) == 0:
+            break
+        c = np.minimum(counts[legs] - k0, chunk)
+        seg = np.repeat(legs, c)
+        k = np.arange(len(seg)) - np.repeat(np.cumsum(c) - c - k0, c)
+        cx = np.floor(ax[seg] + k * sx[seg]).astype(np.int64)
+        cy = np.floor(ay[seg] + k * sy[seg]).astype(np.int64)
+        inside = (cx.astype(np.uint64) < w) & (cy.astype(np.uint64) < h)
+        code = np.where(inside, code_map[np.where(inside, cy * w + cx, 0)], np.uint8(4))  # outside: unknown
+        ok[seg[(code & reject) != 0]] = False
+        near = np.nonzero(code & 2)[0]
+        near_seg.append(seg[near])
+        near_t.append(k[near] * per[seg[near]])
+        k0, chunk = k0 + chunk, chunk * 2
+    seg_c, t_c = np.concatenate(near_seg), np.concatenate(near_t)
+    keep = ok[seg_c]
+    seg_c, t_c = seg_c[keep], t_c[keep]
+    if len(seg_c) == 0:
+        return ok
+    # Fine pass over the stretches (+- half a coarse step) around the coarse samples near walls.
+    fstep = _SAMPLE_STEP * costmap.fine_resolution
+    k = int(math.ceil(0.5 * step / fstep))
+    offs = np.arange(-k, k + 1) * fstep
+    seg_f = np.repeat(seg_c, len(offs))
+    t_f = (t_c[:, None] + offs[None, :] / np.maximum(length[seg_c], 1e-12)[:, None]).ravel()
+    t_f = np.clip(t_f, 0.0, 1.0)
+    pts = a[seg_f] + d[seg_f] * t_f[:, None]
+    res = costmap.fine_resolution
     fh, fw = costmap.fine_near.shape
     fx = np.floor((pts[:, 0] - costmap.origin[0]) / res).astype(np.int64)
     fy = np.floor((pts[:, 1] - costmap.origin[1]) / res).astype(np.int64)
-    inside = (fy >= 0) & (fy < fh) & (fx >= 0) & (fx < fw) & ok[seg]
+    inside = (fy >= 0) & (fy < fh) & (fx >= 0) & (fx < fw)
     idx = np.nonzero(inside)[0]
     idx = idx[costmap.fine_near[fy[idx], fx[idx]]]
     if len(idx) == 0:
         return ok
-    # Unique (segment, cell) pairs, then every occupied centre in the window around each.
-    key = np.unique(seg[idx] * (fh * fw) + fy[idx] * fw + fx[idx])
+    # Unique (segment, cell) pairs; the occupied centres around each distinct cell are gathered once
+    # (segments fanning out from one corner share most of their cells).
+    key = np.unique(seg_f[idx] * (fh * fw) + fy[idx] * fw + fx[idx])
     sg, cell = key // (fh * fw), key % (fh * fw)
-    cy, cx = cell // fw, cell % fw
-    r = int(math.ceil(costmap.clearance / res + math.sqrt(0.5) + 0.5 * _SAMPLE_STEP))
-    oy, ox = _window_offsets(r)
-    wy, wx = cy[:, None] + oy[None, :], cx[:, None] + ox[None, :]
-    win_in = (wy >= 0) & (wy < fh) & (wx >= 0) & (wx < fw)
-    occ = np.zeros(wy.shape, dtype=bool)
-    occ[win_in] = costmap.fine_occupied[wy[win_in], wx[win_in]]
-    pi, wi = np.nonzero(occ)
-    if len(pi) == 0:
+    ucell, inv = np.unique(cell, return_inverse=True)
+    cy, cx = ucell // fw, ucell % fw
+    oy, ox = _window_offsets((costmap.clearance + costmap.fine_margin) / res)
+    r = int(max(np.abs(oy).max(), np.abs(ox).max()))
+    interior = (cy >= r) & (cy < fh - r) & (cx >= r) & (cx < fw - r)
+    occ = np.zeros((len(ucell), len(oy)), dtype=bool)
+    flat_occ = costmap.fine_occupied.ravel()
+    occ[interior] = flat_occ[ucell[interior, None] + (oy * fw + ox)[None, :]]
+    edge = np.nonzero(~interior)[0]
+    if len(edge):
+        wy, wx = cy[edge, None] + oy[None, :], cx[edge, None] + ox[None, :]
+        win_in = (wy >= 0) & (wy < fh) & (wx >= 0) & (wx < fw)
+        sub = np.zeros(wy.shape, dtype=bool)
+        sub[win_in] = costmap.fine_occupied[wy[win_in], wx[win_in]]
+        occ[edge] = sub
+    ui, wi = np.nonzero(occ)  # row-major: grouped by distinct cell
+    if len(ui) == 0:
         return ok
-    s_id = sg[pi]
-    o = np.stack([costmap.origin[0] + (wx[pi, wi] + 0.5) * res, costmap.origin[1] + (wy[pi, wi] + 0.5) * res], -1)
+    occ_x = costmap.origin[0] + (cx[ui] + ox[wi] + 0.5) * res
+    occ_y = costmap.origin[1] + (cy[ui] + oy[wi] + 0.5) * res
+    per_cell = np.bincount(ui, minlength=len(ucell))
+    cell_start = np.cumsum(per_cell) - per_cell
+    n_occ = per_cell[inv]
+    pair = np.repeat(np.arange(len(sg)), n_occ)
+    j = np.arange(len(pair)) - np.repeat(np.cumsum(n_occ) - n_occ, n_occ) + cell_start[inv][pair]
+    s_id = sg[pair]
+    o = np.stack([occ_x[j], occ_y[j]], -1)
     # Distance from each occupied centre to its segment.
     ab = d[s_id]
     l2 = np.maximum(length[s_id] ** 2, 1e-18)
@@ -425,16 +505,18 @@ def segments_clear(costmap: Costmap, a: np.ndarray, b: np.ndarray, *, known_only
     return ok
 
 
-_WINDOWS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_WINDOWS: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _window_offsets(r: int) -> tuple[np.ndarray, np.ndarray]:
-    """Offsets (dy, dx) of the disc of radius ``r`` cells (plus one cell, for the centres' spread)."""
-    if r not in _WINDOWS:
+def _window_offsets(radius_cells: float) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (dy, dx) of the cells whose centres lie within ``radius_cells`` of a cell's centre (the
+    same disc as :attr:`Costmap.fine_near`)."""
+    if radius_cells not in _WINDOWS:
+        r = int(math.ceil(radius_cells))
         dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
-        keep = dy * dy + dx * dx <= (r + 1) ** 2
-        _WINDOWS[r] = (dy[keep], dx[keep])
-    return _WINDOWS[r]
+        keep = dy * dy + dx * dx <= radius_cells * radius_cells
+        _WINDOWS[radius_cells] = (dy[keep], dx[keep])
+    return _WINDOWS[radius_cells]
 
 
 def _segments_avoid(costmap: Costmap, mask: np.ndarray, a: np.ndarray, b: np.ndarray, *,
