@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import label
+from scipy.ndimage import binary_dilation, gaussian_filter, label
 
 from explorer.policy import state as contract
 from explorer.train.config import RewardConfig, SimConfig
 from p3dx_driver.sim.kinematics import integrate_pose, ramp
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap, load_map
-from p3dx_driver.sim.world import World, generate_world
+from p3dx_driver.sim.world import World, centre_clearance, generate_world
 
 #: Person disc radius (m), as in the world model.
 PERSON_RADIUS_M = 0.25
@@ -68,11 +68,44 @@ def procedural_world(seed: int, config: SimConfig) -> WorldSpec:
     return WorldSpec(f"proc:{seed}", world.static_map, np.array(rows, dtype=np.float64).reshape(-1, 5))
 
 
+def cave_world(seed: int, config: SimConfig) -> WorldSpec:
+    """An irregular world: smoothed random blobs as obstacles (rock-like walls, bottlenecks down to the robot's
+    width), inside a 1 m frame; only the largest region the robot fits in stays free. Complements the
+    rectilinear offices of :func:`generate_world` with the shapes of scanned maps (caves, clutter)."""
+    rng = np.random.default_rng([seed, 23])
+    w0, w1, h0, h1 = config.world_size_m
+    res, coarse = 0.05, 4
+    wc = int(rng.uniform(w0, w1) / res / coarse)
+    hc = int(rng.uniform(h0, h1) / res / coarse)
+    field = gaussian_filter(rng.random((hc, wc)), sigma=rng.uniform(1.5, 3.0), mode="constant", cval=0.5)
+    blocked = field > np.quantile(field, 1.0 - rng.uniform(0.15, 0.3))
+    inner = np.kron(blocked, np.ones((coarse, coarse), dtype=bool))
+    border = int(round(1.0 / res))
+    occ = np.ones((inner.shape[0] + 2 * border, inner.shape[1] + 2 * border), dtype=bool)
+    occ[border:-border, border:-border] = inner
+    fits = centre_clearance(occ) * res > 0.3
+    lab, n = label(fits)
+    if n > 1:
+        sizes = np.bincount(lab.ravel())
+        sizes[0] = 0
+        # cells no robot-sized disc can reach from the main region become rock
+        keep = binary_dilation(lab == int(np.argmax(sizes)), iterations=int(0.3 / res) + 1)
+        occ |= ~keep
+    grid = OccupancyMap(np.where(occ, OCCUPIED, FREE).astype(np.int8), res, (-border * res, -border * res, 0.0))
+    n_people = int(rng.integers(0, config.n_people_max + 1))
+    return WorldSpec(f"cave:{seed}", grid, _walkers(World.from_map(grid), n_people, rng))
+
+
 def map_world(yaml_path: str | Path, n_people: int, seed: int) -> WorldSpec:
     """A map_server map with ``n_people`` walkers on random free straight segments (1-6 m, 0.4-1.2 m/s)."""
     grid = load_map(yaml_path)
-    world = World.from_map(grid)
     rng = np.random.default_rng([seed, 29])
+    return WorldSpec(Path(yaml_path).stem, grid, _walkers(World.from_map(grid), n_people, rng))
+
+
+def _walkers(world: World, n_people: int, rng: np.random.Generator) -> np.ndarray:
+    """(P, 5) walkers on random straight free segments of 1-6 m at 0.4-1.2 m/s."""
+    grid = world.static_map
     fits = np.argwhere(world.traversable(PERSON_RADIUS_M + 0.1))
     rows: list[np.ndarray] = []
     for _ in range(50 * n_people):
@@ -84,7 +117,7 @@ def map_world(yaml_path: str | Path, n_people: int, seed: int) -> WorldSpec:
         free = float(world.sweep(a, a + length * u, PERSON_RADIUS_M, dynamic=False)) * length
         if free >= 1.0:
             rows.append(np.r_[a, a + (free - 0.05) * u, rng.uniform(0.4, 1.2)])
-    return WorldSpec(Path(yaml_path).stem, grid, np.array(rows, dtype=np.float64).reshape(-1, 5))
+    return np.array(rows, dtype=np.float64).reshape(-1, 5)
 
 
 class Atlas:
@@ -209,8 +242,9 @@ class Atlas:
 
 
 def training_specs(seeds: list[int], config: SimConfig) -> list[WorldSpec]:
-    """Procedural worlds for these seeds."""
-    return [procedural_world(s, config) for s in seeds]
+    """Procedural worlds for these seeds: offices, and every ``config.cave_every``-th one a cave."""
+    every = config.cave_every
+    return [cave_world(s, config) if every and k % every == every - 1 else procedural_world(s, config) for k, s in enumerate(seeds)]
 
 
 class BatchSim:
@@ -311,7 +345,8 @@ class BatchSim:
         Returns ``(obs, reward, terminated, truncated, info)``. Done environments are reset at once, so
         ``obs`` holds their first observation of the next episode; ``info["final_obs"]`` holds every
         environment's observation *before* any reset (use it as the next state in replay), and
-        ``info["success"]``, ``info["collision"]``, ``info["timeout"]`` flag how episodes ended.
+        ``info["success"]``, ``info["collision"]``, ``info["timeout"]`` flag how episodes ended
+        (``info["collision_person"]``: the contact was with a person).
         """
         cfg, rew = self.cfg, self.rew
         act = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.n, 2), self.low, self.high)
@@ -380,6 +415,7 @@ class BatchSim:
             "final_obs": final_obs,
             "success": success,
             "collision": collision,
+            "collision_person": hit_person & ~hit_wall,
             "timeout": truncated,
             "world": world_before,
             "episode_steps": steps_before,

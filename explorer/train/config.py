@@ -63,6 +63,9 @@ class SimConfig:
     """Procedural world interiors: width in [w0, w1] m, height in [h0, h1] m (generate_world's size_m)."""
     clutter: tuple[int, int] = (4, 14)
     """Clutter pieces per procedural world, uniform in this range."""
+    cave_every: int = 4
+    """Every cave_every-th procedural world is an irregular "cave" (smoothed random blobs) instead of an office;
+    0 for offices only."""
     pairs_per_world: int = 1024
     """Start/waypoint pairs precomputed per world (resets draw from this pool)."""
 
@@ -136,7 +139,7 @@ class TrainConfig:
     guide_fraction: float = 0.5
     """During warm-up, this fraction of envs is driven by the noisy hand-coded guide
     (:func:`explorer.train.td3.guide_actions`) instead of uniform random actions: replay pre-filling."""
-    updates_per_step: int = 2
+    updates_per_step: int = 4
     """Gradient steps per batched simulator step (one step = n_envs transitions)."""
     n_train_worlds: int = 48
     """Procedural worlds trained on, seeds ``seed * 100_000 + k``."""

@@ -31,6 +31,7 @@ class EvalResult:
     success: int = 0
     collision: int = 0
     timeout: int = 0
+    collision_person: int = 0
     mean_success_steps: float = float("nan")
     per_world: dict[str, dict[str, int]] = field(default_factory=dict)
 
@@ -82,6 +83,8 @@ def run_episodes(policy: Policy, atlas: Atlas, config: SimConfig, n_episodes: in
             w = result.per_world[atlas.names[int(info["world"][i])]]
             w["episodes"] += 1
             w[kind] += 1
+            if kind == "collision" and info["collision_person"][i]:
+                result.collision_person += 1
             if kind == "success":
                 steps_ok.append(int(info["episode_steps"][i]))
         counted += ended

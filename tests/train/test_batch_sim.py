@@ -183,3 +183,18 @@ def test_many_envs_random_worlds_run() -> None:
         ends += int((term | trunc).sum())
     assert ends > 0
     assert dataclasses.replace(cfg, n_envs=1).n_envs == 1
+
+
+def test_cave_worlds_are_one_region_with_pairs() -> None:
+    from scipy.ndimage import label
+
+    from explorer.train.batch_sim import cave_world, training_specs
+    from p3dx_driver.sim.world import World
+
+    cfg = SimConfig(world_size_m=(5.0, 6.0, 5.0, 6.0), pairs_per_world=32)
+    for seed in (0, 1, 2):
+        spec = cave_world(seed, cfg)
+        _, n = label(World.from_map(spec.grid).traversable(0.3))
+        assert n == 1
+    names = [s.name for s in training_specs([10, 11, 12, 13], cfg)]
+    assert names == ["proc:10", "proc:11", "proc:12", "cave:13"]
