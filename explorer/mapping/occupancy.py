@@ -212,9 +212,13 @@ class OccupancyGrid:
         h, w = self.log_odds.shape
         if not self._log or self._log[0][0] > since + 1:
             return 0, h, 0, w
-        entries = np.array([e[1:] for e in self._log if e[0] > since])
-        y0, x0 = int(entries[:, 0].min()) - self._iy0, int(entries[:, 2].min()) - self._ix0
-        y1, x1 = int(entries[:, 1].max()) - self._iy0, int(entries[:, 3].max()) - self._ix0
+        y0 = x0 = math.inf
+        y1 = x1 = -math.inf
+        for version, ey0, ey1, ex0, ex1 in reversed(self._log):  # newest first; versions increase
+            if version <= since:
+                break
+            y0, y1, x0, x1 = min(y0, ey0), max(y1, ey1), min(x0, ex0), max(x1, ex1)
+        y0, y1, x0, x1 = int(y0) - self._iy0, int(y1) - self._iy0, int(x0) - self._ix0, int(x1) - self._ix0
         return max(y0, 0), min(y1, h), max(x0, 0), min(x1, w)
 
     @property
@@ -252,14 +256,24 @@ class OccupancyGrid:
         wx1, wy1 = min(int(math.floor(cx)) + nr + 1, w), min(int(math.floor(cy)) + nr + 1, h)
         ww = wx1 - wx0
         window = self.log_odds[wy0:wy1, wx0:wx1]
+        window_size = window.size
+        if window_size >= 2**24:  # cell indices are computed in float32, exact below 2^24 (~200 m range)
+            raise ConfigError(f"a {reach:.0f} m scan reach is too large for the mapper; lower max_range")
 
         angles = np.asarray(scan.angles, dtype=np.float64) + (yaw + myaw)
         lcells = (length / res).astype(np.float32)
         steps = np.arange(int(math.ceil(float(lcells.max(initial=0.0)))) + 1, dtype=np.float32)
         t = np.minimum(steps[None, :], lcells[:, None])  # past a beam's end, samples sit on its end
-        px = (np.cos(angles).astype(np.float32)[:, None] * t) + np.float32(cx - wx0)
-        py = (np.sin(angles).astype(np.float32)[:, None] * t) + np.float32(cy - wy0)
-        flat = py.astype(np.int32) * ww + px.astype(np.int32)
+        # flat = int(py) * ww + int(px), computed in place in float32 (exact: integers below 2^24).
+        flat = np.sin(angles).astype(np.float32)[:, None] * t
+        flat += np.float32(cy - wy0)
+        np.trunc(flat, out=flat)
+        flat *= np.float32(ww)
+        t *= np.cos(angles).astype(np.float32)[:, None]
+        t += np.float32(cx - wx0)
+        np.trunc(t, out=t)
+        flat += t
+        flat = flat.astype(np.int32)
 
         crossed = np.zeros(window.size, dtype=bool)
         crossed[flat.ravel()] = True

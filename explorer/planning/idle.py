@@ -14,6 +14,10 @@ The window sums over our own occupancy grid; cells outside the grid are unknown 
 are. Normalising by k^2 (the paper's window size) therefore equals counting them as unknown. The released
 IDLE.py divides by 1 + (number of in-map cells) and loops over offsets -k/2 .. k/2-1 (a 14 x 14 window
 for k = 15); we use the centred k x k window the equation describes.
+
+Speed: a window is summed by counting its free and occupied cells (two comparisons per gathered cell)
+rather than building a value per cell; nothing is cached, so a score never lags the map.
+:func:`map_information_direct` is the plain computation it must equal.
 """
 
 from __future__ import annotations
@@ -68,7 +72,36 @@ def distance_term(d_robot: np.ndarray, params: IdleParams | None = None) -> np.n
 
 
 def map_information(grid: OccupancyGrid, points: np.ndarray, params: IdleParams | None = None) -> np.ndarray:
-    """Equation (2): mean cell value over the k x k window centred on each point (K, 2) -> (K,)."""
+    """Equation (2): mean cell value over the k x k window centred on each point (K, 2) -> (K,).
+
+    Equal to :func:`map_information_direct`: windows inside the grid are gathered as flat indices and
+    valued with arithmetic on the two exclusive masks; windows reaching past the grid edge go the
+    direct way."""
+    p = params if params is not None else IdleParams()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    half = p.kernel_cells // 2
+    h, w = grid.shape
+    ij = grid.world_to_cell(pts)
+    inside = (ij[:, 0] >= half) & (ij[:, 0] < h - half) & (ij[:, 1] >= half) & (ij[:, 1] < w - half)
+    out = np.empty(len(pts), dtype=np.float64)
+    if inside.any():
+        off = np.arange(-half, half + 1)
+        flat_off = (off[:, None] * w + off[None, :]).ravel()
+        centre = ij[inside, 0] * w + ij[inside, 1]
+        lo = np.take(grid.log_odds.ravel(), centre[:, None] + flat_off[None, :])
+        n_free = (lo < grid.free_log_odds).view(np.uint8).sum(axis=1, dtype=np.int64)
+        n_occ = (lo > grid.occupied_log_odds).view(np.uint8).sum(axis=1, dtype=np.int64)
+        n_unknown = p.kernel_cells**2 - n_free - n_occ
+        total = n_free * p.free_value + n_occ * p.obstacle_value + n_unknown * p.unknown_value
+        out[inside] = total / float(p.kernel_cells**2)
+    if not inside.all():
+        out[~inside] = map_information_direct(grid, pts[~inside], p)
+    return out
+
+
+def map_information_direct(grid: OccupancyGrid, points: np.ndarray,
+                           params: IdleParams | None = None) -> np.ndarray:
+    """Equation (2) computed directly from the log-odds: the reference :func:`map_information` equals."""
     p = params if params is not None else IdleParams()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     half = p.kernel_cells // 2
