@@ -12,8 +12,8 @@ cell's centre, so a door that fits the robot stays open (a max-pool followed by 
 
 Clearance guarantee. Distances are to the centres of occupied map cells. Two free coarse centres at most
 one diagonal step (0.28 m) apart both keep ``robot_radius`` (0.32 m) from every occupied centre, so the
-straight step between them keeps sqrt(0.32^2 - 0.14^2) = 0.288 m; ``clearance`` (0.28 m) is what every
-leg must keep. String-pulled legs are accepted only after an exact test (:func:`segments_clear`): a fine
+straight step between them keeps sqrt(0.32^2 - 0.14^2) = 0.287 m; ``clearance`` (0.286 m, i.e. 0.25 m
+from every point of an occupied 0.05 m cell) is what every leg must keep. String-pulled legs are accepted only after an exact test (:func:`segments_clear`): a fine
 mask of the map cells within ``clearance`` + 0.048 m of an occupied centre finds the few samples where a
 leg comes near a wall, and there the distance from each nearby occupied centre to the segment itself is
 computed. A pulled path therefore keeps ``clearance`` along every leg except a first leg that starts at
@@ -50,7 +50,8 @@ class PlannerParams:
         ``p3dx-sh.p``) plus 7 cm (ours) so that straight and diagonal steps between free cells keep
         ``clearance`` (see the module notes); an axis-aligned 0.8 m door always stays open.
     :ivar clearance: every planned leg keeps at least this from occupied map cell centres (m). Ours:
-        robot radius 0.25 m + 3 cm. Must not exceed sqrt(robot_radius^2 - plan_resolution^2 / 2).
+        P3-DX radius 0.25 m + half a 0.05 m cell's diagonal (0.0354 m), so a leg keeps 0.25 m from every
+        point of every occupied cell. Must not exceed sqrt(robot_radius^2 - plan_resolution^2 / 2).
     :ivar plan_resolution: planning cell (m); a whole multiple of the map resolution. Ours: 0.2 m, the
         coarsest grid that still resolves a 0.8 m door, chosen by measurement.
     :ivar unknown_cost: cost factor of crossing an unknown cell (free = 1). Ours: 2.0, so known corridors
@@ -61,7 +62,7 @@ class PlannerParams:
     """
 
     robot_radius: float = 0.32
-    clearance: float = 0.28
+    clearance: float = 0.286
     plan_resolution: float = 0.2
     unknown_cost: float = 2.0
     snap_radius: float = 0.6

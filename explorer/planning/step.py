@@ -220,7 +220,9 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
     along the pulled path, that is still in free line of sight on the map from the path's start, so the
     local policy is never pointed through a wall corner, not even one it has not seen yet. When that
     point is closer than ``leg_reached_radius`` (the robot stands at a corner), the next corner of the
-    path is taken instead.
+    path is taken instead when the robot can drive to it straight, else the corner it stands at. "Line of
+    sight" is the planner's exact clearance test (:func:`segments_clear`), and the path starts at the
+    robot, so the point is never behind a corner the robot would clip.
     """
     pts = np.asarray(waypoints, dtype=np.float64)
     if len(pts) < 2:
@@ -265,7 +267,7 @@ def _goal_blocked(grid: OccupancyGrid, goal_xy: np.ndarray, radius: float) -> bo
 def _goal_visible_fine(grid: OccupancyGrid, robot: np.ndarray, goal_xy: np.ndarray) -> bool:
     """Cheap per-cycle test on the fine map (no inflation): every cell from robot to goal is known free.
 
-    It only triggers a re-selection; the selection then confirms on the inflated costmap.
+    It only triggers a re-selection; the selection then confirms with the planner's clearance test.
     """
     n = int(math.ceil(float(np.hypot(*(goal_xy - robot))) / grid.resolution)) + 1
     t = np.linspace(0.0, 1.0, n + 1)[:, None]

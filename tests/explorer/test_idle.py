@@ -71,3 +71,28 @@ def test_score_grows_with_each_distance(d_small, extra, bearing, gx, gy):
     robot = np.array([0.0, 0.0])
     g_near, g_far = cand[0] + d_small * u, cand[0] + (d_small + extra) * u
     assert idle_scores(cand, robot, g_far, _GRID)[0] >= idle_scores(cand, robot, g_near, _GRID)[0] - 1e-9
+
+
+def _random_grid(seed: int) -> OccupancyGrid:
+    grid = OccupancyGrid()
+    grid.ensure_contains(-3, -3, 3, 3)
+    rng = np.random.default_rng(seed)
+    grid.log_odds[:] = rng.choice(np.array([-2.0, -0.3, 0.0, 0.3, 0.62, 0.7, 3.0], np.float32), grid.shape)
+    return grid
+
+
+def test_fast_information_equals_the_direct_window_sum():
+    from explorer.planning.idle import map_information_direct
+    for seed in range(3):
+        grid = _random_grid(seed)
+        rng = np.random.default_rng(10 + seed)
+        ox, oy = grid.origin
+        h, w = grid.shape
+        # Points all over the grid, at its edges (windows cut by the border) and outside it.
+        pts = np.concatenate([rng.uniform([ox, oy], [ox + w * 0.05, oy + h * 0.05], (500, 2)),
+                              rng.uniform([ox - 1, oy - 1], [ox + 0.5, oy + w * 0.05 + 1], (100, 2))])
+        for k in (1, 7, 15, 21):
+            p = IdleParams(kernel_cells=k)
+            assert np.array_equal(map_information(grid, pts, p), map_information_direct(grid, pts, p))
+        odd = IdleParams(unknown_value=0.3, free_value=1.7, obstacle_value=4.2)
+        assert np.allclose(map_information(grid, pts, odd), map_information_direct(grid, pts, odd), rtol=1e-12)

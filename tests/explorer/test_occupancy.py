@@ -125,3 +125,25 @@ def test_bad_params_are_config_errors():
         MapperParams(resolution=0.0)
     with pytest.raises(ConfigError):
         MapperParams(free_probability=0.7)
+
+
+def test_change_log_covers_every_changed_cell():
+    grid = OccupancyGrid(MapperParams(chunk_cells=64))
+    v0 = grid.version
+    assert grid.changed_box(v0) is None
+    before = grid.log_odds.copy()
+    angles = np.linspace(-math.pi / 2, math.pi / 2, 91)
+    grid.update(_scan(angles, np.full(91, 3.0)), (0.5, 0.2, 0.3))
+    v1 = grid.version
+    grid.update(_scan(angles, np.full(91, np.inf)), (4.0, -2.0, 2.0))
+    y0, y1, x0, x1 = grid.changed_box(v0)
+    # Compare against the first state embedded in the grown grid: changes lie inside the box only.
+    old = np.zeros(grid.shape, np.float32)
+    assert before.size == 0
+    changed = np.argwhere(grid.log_odds != old)
+    assert changed[:, 0].min() >= y0 and changed[:, 0].max() < y1
+    assert changed[:, 1].min() >= x0 and changed[:, 1].max() < x1
+    assert grid.changed_box(grid.version) is None
+    assert grid.changed_box(v1) is not None
+    grid.mark_dirty((3, 5, 7, 9))
+    assert grid.changed_box(grid.version - 1) == (3, 5, 7, 9)

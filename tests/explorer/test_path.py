@@ -73,3 +73,147 @@ def test_nearest_frontier_is_nearest_by_path_not_by_straight_line():
     cm = build_costmap(grid)
     f = nearest_frontier(cm, np.array([4.0, 1.0]))
     assert f is not None and f.point[0] < 5.0
+
+
+# ---------------------------------------------------------------------- clearance and the incremental costmap
+from scipy.spatial import cKDTree  # noqa: E402
+
+from explorer.mapping.occupancy import MapperParams  # noqa: E402
+from p3dx_driver.lasers.scan import Scan  # noqa: E402
+from p3dx_driver.sim.map_file import OccupancyMap  # noqa: E402
+from p3dx_driver.sim.world import World  # noqa: E402
+
+CELL_HALF = 0.025  # half a 0.05 m map cell
+
+
+def _corner_map() -> OccupancyGrid:
+    """12 m x 8 m of known free space with sharp corners everywhere: thin wall ends, an L, a staircase
+    diagonal wall, single-cell pillars and a narrow door."""
+    grid = OccupancyGrid()
+    grid.ensure_contains(0, 0, 12, 8)
+    cell = grid.world_to_cell
+    a, b = cell(np.array([0.0, 0.0])), cell(np.array([12.0, 8.0]))
+    lo = grid.log_odds
+    lo[a[0]:b[0], a[1]:b[1]] = -2.0
+
+    def box(x0, y0, x1, y1):
+        c0, c1 = cell(np.array([x0, y0])), cell(np.array([x1, y1]))
+        lo[c0[0]:c1[0] + 1, c0[1]:c1[1] + 1] = 3.0
+
+    box(0, 0, 12, 0.05), box(0, 7.95, 12, 8), box(0, 0, 0.05, 8), box(11.95, 0, 12, 8)
+    box(3.0, 0, 3.05, 5.0)  # a thin wall with a sharp end at (3, 5)
+    box(5.0, 3.0, 5.05, 8.0)  # one from the top, ending at (5, 3)
+    box(7.0, 2.0, 9.0, 2.05), box(8.95, 2.0, 9.0, 4.0)  # an L
+    for k in range(30):  # a staircase wall from (6.5, 5) to (8, 6.5): corners at every step
+        x, y = 6.5 + 0.05 * k, 5.0 + 0.05 * k
+        box(x, y, x, y)
+    for x, y in [(10.0, 5.0), (10.4, 5.35), (9.8, 6.6), (1.5, 3.0)]:  # single-cell pillars
+        box(x, y, x, y)
+    box(9.5, 0.05, 9.55, 0.9), box(9.5, 1.75, 9.55, 2.0)  # a 0.85 m door near the L
+    return grid
+
+
+def _occupied_centres(grid: OccupancyGrid) -> np.ndarray:
+    ij = np.argwhere(grid.occupied_mask())
+    return grid.cell_to_world(ij)
+
+
+def _min_clearance(points: np.ndarray, tree: cKDTree, centres: np.ndarray) -> tuple[float, float]:
+    """(to occupied cell centres, to occupied cell squares) over ``points``."""
+    d, _ = tree.query(points)
+    near = tree.query_ball_point(points, d + 2 * CELL_HALF)
+    to_square = min(float(np.min(np.hypot(np.maximum(np.abs(centres[n, 0] - p[0]) - CELL_HALF, 0.0),
+                                           np.maximum(np.abs(centres[n, 1] - p[1]) - CELL_HALF, 0.0))))
+                    for p, n in zip(points, near))
+    return float(d.min()), to_square
+
+
+def _dense(waypoints: np.ndarray, step: float = 0.005) -> np.ndarray:
+    pts = [waypoints[:1]]
+    for a, b in zip(waypoints[:-1], waypoints[1:]):
+        n = max(int(np.ceil(np.hypot(*(b - a)) / step)), 1)
+        pts.append(a + (b - a) * np.linspace(0.0, 1.0, n + 1)[1:, None])
+    return np.concatenate(pts)
+
+
+def test_planned_paths_keep_the_clearance_at_sharp_corners():
+    grid = _corner_map()
+    params = PlannerParams()
+    cm = build_costmap(grid, params)
+    centres = _occupied_centres(grid)
+    tree = cKDTree(centres)
+    rng = np.random.default_rng(3)
+    free = np.argwhere(~cm.blocked & cm.known)
+    worst_centre = worst_square = np.inf
+    planned = 0
+    # Pairs where the earlier planner (coarse line of sight) passed 0.245 m from a corner, then random ones.
+    pairs = [((3.5, 5.3), (10.097, 4.764)), ((6.5, 6.1), (10.715, 5.139)), ((8.1, 1.7), (4.751, 3.711))]
+    for _ in range(40):
+        start = cm.to_world(free[rng.integers(len(free))])  # a free planning cell's centre
+        pairs.append((start, cm.to_world(free[rng.integers(len(free))]) + rng.uniform(-0.1, 0.1, 2)))
+    for start, goal in pairs:
+        path = plan(cm, np.array(start), np.array(goal), params)
+        if path is None or len(path.waypoints) < 2:
+            continue
+        planned += 1
+        c, s = _min_clearance(_dense(path.waypoints), tree, centres)
+        worst_centre, worst_square = min(worst_centre, c), min(worst_square, s)
+    assert planned >= 35
+    assert worst_centre >= params.clearance - 1e-9  # 0.286 m from occupied cell centres
+    assert worst_square >= 0.25  # the P3-DX radius from every point of every occupied cell
+
+
+def test_segment_test_is_exact_against_brute_force():
+    grid = _corner_map()
+    cm = build_costmap(grid)
+    centres = _occupied_centres(grid)
+    tree = cKDTree(centres)
+    rng = np.random.default_rng(4)
+    a = rng.uniform([0.3, 0.3], [11.7, 7.7], (300, 2))
+    b = a + rng.normal(0.0, 1.5, (300, 2))
+    got = segments_clear(cm, a, b, known_only=False)
+    for i in range(len(a)):
+        d = tree.query(_dense(np.stack([a[i], b[i]]), 0.002))[0].min()
+        if abs(d - cm.clearance) > 0.003:  # away from ties (the brute force samples every 2 mm)
+            assert got[i] == (d >= cm.clearance), (a[i], b[i], d)
+    assert 0 < got.sum() < len(got)
+
+
+def _costmaps_equal(x, y) -> None:
+    for name in ("blocked", "occupied", "known", "weights", "fine_occupied", "fine_near", "wall_near", "wall_deep"):
+        assert np.array_equal(getattr(x, name), getattr(y, name)), name
+    assert x.origin == y.origin
+
+
+def test_incremental_costmap_equals_a_build_from_scratch():
+    occ = np.zeros((int(16 / 0.05), int(24 / 0.05)), np.int8)
+    for x0, y0, x1, y1 in [(0, 0, 24, 0.1), (0, 15.9, 24, 16), (0, 0, 0.1, 16), (23.9, 0, 24, 16),
+                           (10, 5, 10.1, 11.1), (5, 5, 10.1, 5.1), (14, 2, 14.1, 9), (17, 10, 21, 10.1)]:
+        occ[int(y0 / 0.05):int(np.ceil(y1 / 0.05)), int(x0 / 0.05):int(np.ceil(x1 / 0.05))] = 100
+    world = World.from_map(OccupancyMap(occ, 0.05, (0.0, 0.0, 0.0)))
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 181)
+    grid = OccupancyGrid(MapperParams(chunk_cells=64))  # small chunks: the grid grows often
+    earlier = None
+    for k, pose in enumerate([(2, 2, 0.3), (4, 3, 1.2), (7, 8, 0.0), (12, 8, -0.5), (16, 4, 2.0),
+                              (20, 12, 3.0), (22, 14, -2.0), (8, 13, -1.0)]):
+        r = np.asarray(world.ranges(np.array(pose, float), angles, 10.0), dtype=np.float64)
+        grid.update(Scan(0.0, angles, r, 0.05, 10.0), pose)
+        if k == 4:  # a direct write, announced
+            grid.log_odds[40:60, 40:44] = 3.0
+            grid.mark_dirty((40, 60, 40, 44))
+        if k % 2:  # let changes pile up between some builds
+            continue
+        inc = build_costmap(grid)
+        _costmaps_equal(inc, build_costmap(grid, incremental=False))
+        if earlier is not None:
+            assert earlier.blocked is not inc.blocked  # an earlier snapshot is never modified
+        earlier = inc
+    _costmaps_equal(build_costmap(grid), build_costmap(grid, incremental=False))
+    assert build_costmap(grid) is build_costmap(grid)  # nothing changed: the cached costmap
+
+
+def test_clearance_must_fit_a_diagonal_step():
+    import pytest
+    from p3dx_driver.errors import ConfigError
+    with pytest.raises(ConfigError):
+        PlannerParams(robot_radius=0.30, clearance=0.286)
