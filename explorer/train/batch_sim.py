@@ -38,8 +38,10 @@ from p3dx_driver.sim.world import World, centre_clearance, generate_world
 
 #: Person disc radius (m), as in the world model.
 PERSON_RADIUS_M = 0.25
-#: A person pauses when its next position would come this close (m, gap between discs) to the robot.
-PERSON_YIELD_GAP_M = 0.05
+#: A person pauses when its next position would come this close (m, gap between discs) to the robot, as people
+#: keep their distance from a moving machine. With the front-only scanner a person who walked up to the
+#: robot's back or flank would otherwise be run into unseen; 0.3 m keeps every contact the robot's own doing.
+PERSON_YIELD_GAP_M = 0.3
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,7 +68,8 @@ train_app = typer.Typer(add_completion=False, help="Train the TD3 local policy f
 @train_app.command()
 def train_cmd(
     seed: int = typer.Option(1, help="Run seed (numpy, torch, worlds). The shipped model's seed is in its card."),
-    minutes: float = typer.Option(30.0, help="Wall-time budget in minutes."),
+    env_steps: int = typer.Option(5_000_000, help="Environment steps to train for."),
+    minutes: float = typer.Option(40.0, help="Wall-time safety limit in minutes."),
     n_envs: int = typer.Option(128, help="Environments per batch."),
     updates_per_step: int = typer.Option(4, help="Gradient steps per batched simulator step."),
     stop_at_target: bool = typer.Option(False, help="Stop at the first validation with >= 95 % success and <= 2 % collisions."),
@@ -88,6 +89,7 @@ def train_cmd(
 
         cfg = configs.TrainConfig(
             seed=seed,
+            total_env_steps=env_steps,
             time_budget_s=minutes * 60.0,
             updates_per_step=updates_per_step,
             stop_at_target=stop_at_target,

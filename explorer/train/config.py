@@ -130,10 +130,10 @@ class TrainConfig:
 
     seed: int = 1
     """Seeds numpy, torch, the world seeds and the simulator."""
-    total_env_steps: int = 12_000_000
-    """Upper bound on environment steps."""
-    time_budget_s: float = 1800.0
-    """Stop after this much wall time (s)."""
+    total_env_steps: int = 5_000_000
+    """Environment steps to train for (the run is deterministic for a seed up to this bound)."""
+    time_budget_s: float = 2400.0
+    """Safety limit: stop after this much wall time (s) even if ``total_env_steps`` is not reached."""
     learning_starts: int = 50_000
     """Environment steps of uniform random actions before learning starts."""
     guide_fraction: float = 0.5
@@ -147,8 +147,11 @@ class TrainConfig:
     """Procedural worlds for validation during training, seeds ``VAL_SEED_BASE + seed * 1000 + k``."""
     val_episodes: int = 256
     """Deterministic validation episodes per evaluation."""
+    eval_every_steps: int = 200_000
+    """Validate every this many environment steps (step-based, so a seed reproduces its checkpoints);
+    0 switches to ``eval_every_s``."""
     eval_every_s: float = 60.0
-    """Validate this often (s of wall time)."""
+    """Validate this often (s of wall time) when ``eval_every_steps`` is 0."""
     target_success: float = 0.95
     """Validation success rate that counts as converged (the ``train_to_95pct_wall_s`` event)."""
     target_collision: float = 0.02

@@ -323,7 +323,12 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = 
             bar.set_postfix(succ=f"{o[0]:.2f}", coll=f"{o[1]:.2f}", q=f"{agent.last['q']:.1f}", upd=agent.updates)
         elapsed = time.monotonic() - t_start
         over = elapsed >= cfg.time_budget_s
-        if env_steps >= cfg.learning_starts and (time.monotonic() - last_eval >= cfg.eval_every_s or over):
+        if cfg.eval_every_steps > 0:
+            due = env_steps // cfg.eval_every_steps > (env_steps - sim.n) // cfg.eval_every_steps
+        else:
+            due = time.monotonic() - last_eval >= cfg.eval_every_s
+        final = over or env_steps >= cfg.total_env_steps
+        if env_steps >= cfg.learning_starts and (due or final):
             res = validate()
             last_eval = time.monotonic()
             o = np.bincount(np.fromiter(outcomes, dtype=np.int64), minlength=3) / max(len(outcomes), 1)

@@ -52,7 +52,8 @@ def test_smoke_train_export_evaluate(tmp_path: Path) -> None:
         n_train_worlds=2,
         n_val_worlds=1,
         val_episodes=16,
-        eval_every_s=1e9,  # one validation at the end of the budget
+        eval_every_steps=0,
+        eval_every_s=1e9,  # one validation, at the end
         sim=sim,
         td3=configs.TD3Config(hidden=(32, 32), batch_size=64, buffer_size=20_000),
     )
