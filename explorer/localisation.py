@@ -37,6 +37,8 @@ class LocaliserParams:
     field_margin_m: float = 3.0
     #: Scans used only to build the map before matching starts (the first scan has nothing to match).
     warmup_scans: int = 1
+    #: Fold each scan into the grid at the fused pose. Off when something else maps (the GDAE step does).
+    update_map: bool = True
     match: MatchParams = MatchParams()
     noise: EkfNoise = EkfNoise()
 
@@ -97,7 +99,8 @@ class Localiser:
                 self.ekf.update_pose(result.pose, result.covariance)
             else:
                 self.matches_rejected += 1
-        self.grid.update(scan, self.ekf.pose, self.laser_mount)
+        if self.params.update_map:
+            self.grid.update(scan, self.ekf.pose, self.laser_mount)
         return result
 
     # ------------------------------------------------------------------ outputs

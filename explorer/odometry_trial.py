@@ -42,6 +42,7 @@ class TrialResult:
     raw_final_error_m: float
     matches_accepted: int
     matches_rejected: int
+    collisions: int
 
     @property
     def fused_ate_pct(self) -> float:
@@ -68,13 +69,17 @@ def _route(world: World, start_xy: tuple[float, float], n_goals: int, rng: np.ra
     if not (0 <= here[0] < h and 0 <= here[1] < w) or not coarse[here]:
         here = tuple(cells[np.argmin(np.hypot(*(cells - np.array(here)).T))])
     route: list[tuple[float, float]] = []
-    while len(route) < 10_000 and n_goals > 0:
+    for _ in range(20 * n_goals):  # bounded: goals outside the start's component have no path
+        if n_goals == 0:
+            break
         goal = tuple(cells[rng.integers(len(cells))])
         path = pyastar2d.astar_path(weights, here, goal, allow_diagonal=True)
         if path is None or len(path) < 10:
             continue
         route += [to_xy(p) for p in path[::3]]
         here, n_goals = goal, n_goals - 1
+    if not route:
+        raise ValueError("no route: the start has no reachable neighbourhood")
     return route
 
 
@@ -101,8 +106,9 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
         robot.enable_motors(True)
         last = site.robot.true_pose
         t_start = robot.clock.now()
+        time_limit = 3.0 * distance_m / speed
         i = 0
-        while travelled < distance_m and i < len(route):
+        while travelled < distance_m and i < len(route) and robot.clock.now() - t_start < time_limit:
             state = robot.read_state()
             localiser.on_state(state)
             ranges = site.laser_ranges(state.stamp, angles, 10.0)
@@ -127,4 +133,5 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
         duration = robot.clock.now() - t_start
     fe, re_ = np.array(fused_err), np.array(raw_err)
     return TrialResult(travelled, duration, float(np.sqrt(np.mean(fe**2))), float(np.sqrt(np.mean(re_**2))),
-                       float(fe[-1]), float(re_[-1]), localiser.matches_accepted, localiser.matches_rejected)
+                       float(fe[-1]), float(re_[-1]), localiser.matches_accepted, localiser.matches_rejected,
+                       site.robot.collisions)

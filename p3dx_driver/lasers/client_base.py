@@ -138,6 +138,41 @@ class LaserClient(ABC):
         self.scans_received += 1
         return self._pending.popleft()
 
+    def poll(self) -> Scan | None:
+        """The newest complete scan received so far, without waiting; None if no new one.
+
+        For a control loop driven by another clock (the SIP stream): older pending scans are dropped as
+        stale (counted in :attr:`scans_dropped`). Stall detection and recovery work as in :meth:`read_scan`.
+
+        :raises ScannerStalled: no valid data for :attr:`stall_timeout_s`, or a recovery attempt failed.
+        """
+        self._require_open()
+        if not self.streaming:
+            raise LaserError(f"{self.kind} on {self.url} is not streaming; call start() first")
+        if self.lost:
+            if not self.auto_recover:
+                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming; call recover()")
+            self.recover()
+        try:
+            data = self.link.read(0.0)
+        except LinkError as exc:
+            self._mark_lost()
+            raise ScannerStalled(f"{self.kind} on {self.url} is gone: {exc}") from None
+        now = self.clock.now()
+        if data:
+            self._feed(data, now)
+        if not self._pending:
+            limit = self.startup_grace_s if self._awaiting_first else self.stall_timeout_s
+            if now - self._last_data >= limit:
+                self._mark_lost()
+                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming: no data for {now - self._last_data:.2f} s")
+            return None
+        while len(self._pending) > 1:
+            self._pending.popleft()
+            self.scans_dropped += 1
+        self.scans_received += 1
+        return self._pending.popleft()
+
     def recover(self) -> None:
         """Reopen the link and restart streaming (after a stall). :raises ScannerStalled: not back yet."""
         self._require_open()

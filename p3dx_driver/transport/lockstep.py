@@ -9,6 +9,7 @@ port would carry. A baud mismatch between host and emulated robot garbles the li
 from __future__ import annotations
 
 import math
+import time
 from urllib.parse import parse_qs, urlparse
 
 from p3dx_driver.clock import FakeClock
@@ -40,6 +41,9 @@ class LockstepLink:
         self.to_host = to_host or FaultInjector()
         self._baud = baud
         self._closed = False
+        #: Wall seconds spent inside the emulated device (its physics, ray casting, encoding): what a real
+        #: robot or scanner would spend on its own hardware, so cycle-time figures can leave it out.
+        self.device_seconds = 0.0
 
     @property
     def baudrate(self) -> int:
@@ -51,17 +55,21 @@ class LockstepLink:
     def write(self, data: bytes) -> None:
         self._check_open()
         data = self.to_robot.apply(data)
+        t0 = time.perf_counter()
         if data and self._baud == self.emulator.baud:
             self.emulator.receive(data, self.clock.now())
         else:
             self.emulator.advance(self.clock.now())
+        self.device_seconds += time.perf_counter() - t0
 
     def read(self, timeout: float) -> bytes:
         self._check_open()
         deadline = self.clock.now() + max(0.0, timeout)
         while True:
+            t0 = time.perf_counter()
             self.emulator.advance(self.clock.now())
             out = self.emulator.take_output()
+            self.device_seconds += time.perf_counter() - t0
             if out:
                 out = self.to_host.apply(out) if self._baud == self.emulator.baud else b""
                 if out:

@@ -1,0 +1,217 @@
+"""The mission loop: GDAE's Algorithm 1 on a robot, one cycle per SIP.
+
+Each cycle: read the SIP (which paces the loop at the robot's 10 Hz) and the newest scan; update the
+EKF and the map; let the global layer (POIs, node memory, IDLE or nearest frontier, backtracking) choose a
+waypoint; build the policy state; run the ONNX policy; pass its action through the safety supervisor;
+send the command. The same code drives a real robot, MobileSim, and the emulator over pty or lockstep.
+
+The map frame is the odometry frame at start (REP-105): a goal (12, -3) is 12 m ahead and 3 m to the right
+of where the robot stood when the mission began.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from explorer.localisation import Localiser, LocaliserParams
+from explorer.mapping.occupancy import OccupancyGrid
+from explorer.planning.nodes import NodeMemory
+from explorer.planning.step import Decision, Outcome, StepParams, step
+from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
+from p3dx_driver.lasers.client_base import LaserClient
+from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.robot import P3dxRobot, RobotState
+
+log = logging.getLogger(__name__)
+
+Pose2 = tuple[float, float, float]
+
+
+class Policy(Protocol):
+    """The local policy: (scan, pose, waypoint, previous action) -> (v m/s, w rad/s)."""
+
+    def act(self, scan: Scan, pose: np.ndarray, waypoint: np.ndarray, prev_action: np.ndarray) -> tuple[float, float]:
+        ...
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """What the user asked for."""
+
+    goal: tuple[float, float]
+    strategy: str = "idle"
+    vmax: float = 0.5
+    goal_tolerance: float = 0.5
+    #: Give up after this much robot time (s).
+    time_limit_s: float = 1200.0
+    #: How often the map is handed to the logger (s).
+    map_period_s: float = 1.0
+    #: Scans to wait for at start before declaring the laser dead (s).
+    first_scan_timeout_s: float = 3.0
+
+
+@dataclass
+class CycleInfo:
+    """What one cycle saw and did: handed to the logger and the progress display."""
+
+    stamp: float
+    state: RobotState
+    scan: Scan | None
+    new_scan: bool
+    pose: Pose2
+    decision: Decision | None
+    policy_action: tuple[float, float]
+    command: tuple[float, float]
+    safety: SafetyEvent | None
+    compute_s: float
+    distance_m: float
+    elapsed_s: float
+
+
+@dataclass
+class MissionResult:
+    """How the mission ended, with the figures the report needs."""
+
+    outcome: str  # "reached", "unreachable", "timeout", "interrupted", "laser_failed"
+    reason: str
+    duration_s: float
+    distance_m: float
+    contacts: int
+    min_clearance_m: float
+    cycle_compute_s: list[float] = field(default_factory=list)
+    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, yaw (map)
+    waypoints: list[tuple[float, float]] = field(default_factory=list)
+    safety_events: list[SafetyEvent] = field(default_factory=list)
+    first_motion_s: float | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "reached"
+
+
+class Mission:
+    """One run to one goal."""
+
+    def __init__(self, robot: P3dxRobot, laser: LaserClient, policy: Policy, config: MissionConfig, *,
+                 on_cycle: Callable[[CycleInfo], None] | None = None,
+                 safety: SafetyParams | None = None) -> None:
+        self.robot, self.laser, self.policy, self.config = robot, laser, policy, config
+        p = robot.params
+        assert p is not None
+        self.mount: Pose2 = (p.laser_x_m, p.laser_y_m, p.laser_th_rad)
+        self.grid = OccupancyGrid()
+        self.localiser = Localiser(self.grid, self.mount, LocaliserParams(update_map=False))
+        self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance)
+        self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5)))
+        self.memory: NodeMemory | None = None
+        self.on_cycle = on_cycle
+        self.last_decision: Decision | None = None
+        self._stop_requested = False
+
+    def request_stop(self) -> None:
+        """Ask the loop to end after the current cycle (signal handlers call this)."""
+        self._stop_requested = True
+
+    def run(self) -> MissionResult:
+        """Drive until the goal is reached, found unreachable, the time runs out, or a stop is requested.
+
+        The robot is stopped before this returns; the caller closes the robot (which disables the motors).
+        """
+        cfg, robot = self.config, self.robot
+        self.laser.start()
+        start_state = robot.read_state()
+        self.localiser.on_state(start_state)
+        robot.enable_motors(True)
+        t0 = start_state.stamp
+        rec = MissionResult("timeout", f"not reached within {cfg.time_limit_s:.0f} s", 0.0, 0.0, 0, math.inf)
+        scan: Scan | None = None
+        prev_action = np.zeros(2)
+        last_xy = (0.0, 0.0)
+        in_contact = False
+        try:
+            while True:
+                state = robot.read_state()
+                wall0 = time.perf_counter()
+                device0 = self._device_seconds()
+                rec.duration_s = state.stamp - t0
+                self.localiser.on_state(state)
+                new = self.laser.poll()
+                if new is not None:
+                    scan = new
+                    self.localiser.on_scan(scan)
+                pose = self.localiser.pose
+                if scan is None:
+                    if rec.duration_s > cfg.first_scan_timeout_s:
+                        rec.outcome, rec.reason = "laser_failed", f"no scan from the laser in {cfg.first_scan_timeout_s:.0f} s"
+                        break
+                    robot.stop()
+                    continue
+                decision = None
+                if new is not None or self.last_decision is None:
+                    if self.memory is None:
+                        self.memory = NodeMemory.start(cfg.goal, pose)
+                    decision = step(scan, pose, self.grid, self.memory, cfg.goal, self.step_params)
+                    self.last_decision = decision
+                    if decision.outcome is Outcome.GOAL_REACHED:
+                        rec.outcome, rec.reason = "reached", decision.reason
+                        break
+                    if decision.outcome is Outcome.GOAL_UNREACHABLE:
+                        rec.outcome, rec.reason = "unreachable", decision.reason
+                        break
+                d = self.last_decision
+                if d is not None and d.outcome is Outcome.SEARCHING:
+                    action = (0.0, 0.3)  # no usable node: turn in place and look, as GDAE does
+                else:
+                    target = d.waypoint if d is not None and d.waypoint is not None else cfg.goal
+                    action = self.policy.act(scan, np.asarray(pose), np.asarray(target, dtype=float), prev_action)
+                command, event = self.supervisor.filter(state.stamp, action, state, scan, pose)
+                robot.drive(*command)
+                prev_action = np.array(command, dtype=float)
+                compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
+                self._record(rec, state, scan, new is not None, pose, d, command, compute, last_xy, in_contact)
+                last_xy, in_contact = (pose[0], pose[1]), state.stalled or state.bumped
+                if self.on_cycle is not None:
+                    self.on_cycle(CycleInfo(state.stamp, state, scan, new is not None, pose, decision, action, command,
+                                            event, compute, rec.distance_m, rec.duration_s))
+                if self._stop_requested:
+                    rec.outcome, rec.reason = "interrupted", "stop requested"
+                    break
+                if rec.duration_s > cfg.time_limit_s:
+                    break
+        finally:
+            rec.safety_events = list(self.supervisor.events)
+            try:
+                robot.stop()
+            except Exception as exc:  # the link may be why we are here; close() tries the stop again
+                log.warning("could not stop the robot: %s", exc)
+        return rec
+
+    def _device_seconds(self) -> float:
+        """Time the emulated devices behind lockstep links have used (0 on real links): not our compute."""
+        return sum(getattr(link, "device_seconds", 0.0) for link in (self.robot.link, self.laser.link))
+
+    @staticmethod
+    def _record(rec: MissionResult, state: RobotState, scan: Scan, new_scan: bool, pose: Pose2, d: Decision | None,
+                command: tuple[float, float], compute: float, last_xy: tuple[float, float], in_contact: bool) -> None:
+        rec.cycle_compute_s.append(compute)
+        if rec.first_motion_s is None and command[0] > 0:
+            rec.first_motion_s = rec.duration_s
+        rec.distance_m += math.hypot(pose[0] - last_xy[0], pose[1] - last_xy[1])
+        if (state.stalled or state.bumped) and not in_contact:
+            rec.contacts += 1
+        if new_scan:
+            valid = scan.ranges[scan.valid]
+            if valid.size:
+                rec.min_clearance_m = min(rec.min_clearance_m, float(valid.min()))
+        rec.trajectory.append((state.stamp, *pose))
+        if d is not None and d.waypoint is not None:
+            wp = (float(d.waypoint[0]), float(d.waypoint[1]))
+            if not rec.waypoints or rec.waypoints[-1] != wp:
+                rec.waypoints.append(wp)
