@@ -22,6 +22,8 @@ back promptly every time and can keep the robot stopped meanwhile.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import logging
 import math
 from abc import ABC, abstractmethod
@@ -109,13 +111,7 @@ class LaserClient(ABC):
         :raises ScannerStalled: no valid data for :attr:`stall_timeout_s`, or a recovery attempt failed.
         :raises LaserError: data flows but no complete scan was assembled within ``timeout``.
         """
-        self._require_open()
-        if not self.streaming:
-            raise LaserError(f"{self.kind} on {self.url} is not streaming; call start() first")
-        if self.lost:
-            if not self.auto_recover:
-                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming; call recover()")
-            self.recover()
+        self._ensure_streaming()
         deadline = self.clock.now() + timeout
         while not self._pending:
             now = self.clock.now()
@@ -146,13 +142,7 @@ class LaserClient(ABC):
 
         :raises ScannerStalled: no valid data for :attr:`stall_timeout_s`, or a recovery attempt failed.
         """
-        self._require_open()
-        if not self.streaming:
-            raise LaserError(f"{self.kind} on {self.url} is not streaming; call start() first")
-        if self.lost:
-            if not self.auto_recover:
-                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming; call recover()")
-            self.recover()
+        self._ensure_streaming()
         try:
             data = self.link.read(0.0)
         except LinkError as exc:
@@ -172,6 +162,28 @@ class LaserClient(ABC):
             self.scans_dropped += 1
         self.scans_received += 1
         return self._pending.popleft()
+
+    def _ensure_streaming(self) -> None:
+        """Refuse when not started; recover first (or refuse) when the stream was lost."""
+        self._require_open()
+        if not self.streaming:
+            raise LaserError(f"{self.kind} on {self.url} is not streaming; call start() first")
+        if self.lost:
+            if not self.auto_recover:
+                raise ScannerStalled(f"{self.kind} on {self.url} stopped streaming; call recover()")
+            self.recover()
+
+    def _read_until(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Read and feed bytes until ``done()`` or ``timeout`` s pass; returns ``done()``."""
+        deadline = self.clock.now() + timeout
+        while not done():
+            left = deadline - self.clock.now()
+            if left <= 0:
+                return False
+            data = self.link.read(left)
+            if data:
+                self._feed(data, self.clock.now())
+        return True
 
     def recover(self) -> None:
         """Reopen the link and restart streaming (after a stall). :raises ScannerStalled: not back yet."""

@@ -160,14 +160,7 @@ class HokuyoClient(LaserClient):
         self._awaiting, self._reply = line[:-1], None
         try:
             self.link.write(line)
-            deadline = self.clock.now() + timeout
-            while self._reply is None:
-                left = deadline - self.clock.now()
-                if left <= 0:
-                    return None
-                data = self.link.read(left)
-                if data:
-                    self._feed(data, self.clock.now())
+            self._read_until(lambda: self._reply is not None, timeout)
             return self._reply
         finally:
             self._awaiting = None

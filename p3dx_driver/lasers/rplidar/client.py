@@ -268,14 +268,7 @@ class RplidarClient(LaserClient):
         self._pending_answer, self._answer = answer, None
         try:
             self._write(request)
-            deadline = self.clock.now() + timeout
-            while self._answer is None:
-                left = deadline - self.clock.now()
-                if left <= 0:
-                    return None
-                data = self.link.read(left)
-                if data:
-                    self._feed(data, self.clock.now())
+            self._read_until(lambda: self._answer is not None, timeout)
             return self._answer
         finally:
             self._pending_answer = None
