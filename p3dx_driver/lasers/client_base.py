@@ -22,12 +22,11 @@ back promptly every time and can keep the robot stopped meanwhile.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import logging
 import math
 from abc import ABC, abstractmethod
 from collections import deque
+from collections.abc import Callable
 from types import TracebackType
 
 from p3dx_driver.clock import Clock
