@@ -1,0 +1,814 @@
+"""Mission bags: every cycle's data as a ROS bag that Foxglove, PlotJuggler and ``ros2 bag`` open as it is.
+
+Written with rosbags (no hand-made CDR, no ROS install). By default a ROS 2 bag: a directory with
+``metadata.yaml`` and one ``<dir>.mcap`` file (rosbag2 version 9, MCAP storage, zstd-compressed chunks,
+Humble types); ``fmt="ros1"`` writes a single ROS 1 ``.bag`` (Noetic types) instead.
+
+Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> laser``)::
+
+    topic                       type                              frame / notes
+    /tf_static                  tf2_msgs/msg/TFMessage            base_link -> laser, once; latched QoS
+    /tf                         tf2_msgs/msg/TFMessage            odom -> base_link (wheel odometry) and
+                                                                  map -> odom (the localiser's correction)
+    /scan                       sensor_msgs/msg/LaserScan         laser; no return = +inf, error = NaN
+    /odom                       nav_msgs/msg/Odometry             odom -> base_link, pose + twist covariances
+    /odometry/filtered          nav_msgs/msg/Odometry             map -> base_link: the fused EKF pose
+    /cmd_vel                    geometry_msgs/msg/Twist           the command sent (after the supervisor)
+    /policy/cmd_vel             geometry_msgs/msg/Twist           the policy's raw action
+    /map                        nav_msgs/msg/OccupancyGrid        map; ~1 Hz; latched QoS
+    /goal_pose                  geometry_msgs/msg/PoseStamped     map; the global goal
+    /explorer/waypoint          geometry_msgs/msg/PoseStamped     map; where the policy is sent now
+    /plan                       nav_msgs/msg/Path                 map; the planner's path, when there is one
+    /explorer/nodes             visualization_msgs/msg/MarkerArray map; ns open (green) / visited (blue) /
+                                                                  deleted (red) / target (yellow)
+    /explorer/pois              visualization_msgs/msg/MarkerArray map; POIs found this cycle (orange)
+    /p3dx/sip                   p3dx_msgs/msg/Sip                 base_link; one SIP: SI fields + raw ARCOS
+    /safety/events              p3dx_msgs/msg/SafetyEvent         base_link; rule, policy action, command
+    /ground_truth/odom          nav_msgs/msg/Odometry             emulator only: true pose (map frame)
+    /ground_truth/collisions    geometry_msgs/msg/PointStamped    emulator only: where a contact began
+
+``p3dx_msgs`` are our own types, registered from the .msg text in :data:`CUSTOM_MSGS`; their definitions
+travel inside the bag, so Foxglove, PlotJuggler and rosbags' ``AnyReader`` decode them without a ROS
+package. ``/p3dx/sip`` carries every standard-SIP field in ARCOS units as received (``x_raw``, ``flags``,
+``stall_bumpers``, sonar pairs, ...) next to the SI values the stack used; optional tail fields the robot
+did not send are -1. ``/map`` and ``/tf_static`` carry map_server's latched QoS (KEEP_LAST 1, RELIABLE,
+TRANSIENT_LOCAL; ``latching=1`` in ROS 1), so ``ros2 bag play`` re-offers them to late subscribers.
+
+Time: every ``stamp`` handed in is the stack's clock in float seconds; the bag stores
+``epoch_offset_ns + round(stamp * 1e9)``, so a lockstep run (fake clock from 0) still gets Unix-epoch-like
+times. Without an offset, the first stamp is mapped to the wall-clock time at which it arrives.
+``header.stamp`` is the acquisition time (the first beam of a scan, the SIP's arrival) and the bag's log
+time is the same. ``/cmd_vel`` (Twist, no header) is the ROS default and what nav2 and Foxglove's Teleop
+panel use; its time is the log time.
+
+Viewers: Foxglove's 3D panel wants a fixed frame of ``map`` (it follows /tf and /tf_static and places each
+message by ``header.stamp``); plot ``/odom``, ``/odometry/filtered`` and ``/p3dx/sip`` fields in its Plot
+panel. PlotJuggler 4 opens the single ``.mcap`` file inside the bag directory (not ``metadata.yaml``).
+
+Crash safety: Ctrl-C is safe as long as the caller calls :meth:`BagLogger.close` in a ``finally`` (it
+writes the index and ``metadata.yaml``); do not wrap a long run in ``with Writer(...)``, which aborts on any
+exception. Against SIGKILL and power loss, the open MCAP chunk (or ROS 1 chunk) is closed, flushed and
+fsync'ed every ``flush_period_s`` (1 s) of wall time, so an unfinalised bag loses at most about that much.
+This uses two private parts of rosbags 0.11 (``Writer.storage.close_chunk()`` / ``.bio`` for MCAP,
+``rosbag1.Writer.write_chunk()`` / ``.chunks`` / ``.bio`` for ROS 1); they are pinned by
+``tests/explorer/test_bag.py``, and if a rosbags release removes them the logger warns once and keeps
+logging without the periodic flush. Segment rotation was the public-API alternative; it was not chosen
+because PlotJuggler opens one MCAP file, not a split bag. An unfinalised bag is repaired by::
+
+    p3dx-bag-recover RUN_DIR_OR_BAG          # writes RUN_DIR_recovered/ (or run_recovered.bag)
+
+or :func:`recover_bag` from Python; the original is left untouched.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+from p3dx_driver.errors import ConfigError, P3dxError
+from p3dx_driver.lasers.scan import Scan
+
+log = logging.getLogger(__name__)
+
+Pose2 = tuple[float, float, float]
+
+#: Our own message types (ROS 2 .msg syntax; registered in every typestore the logger uses).
+CUSTOM_MSGS: dict[str, str] = {
+    "p3dx_msgs/msg/Sip": """\
+# One ARCOS standard SIP. SI values as the stack used them (REP-103), then the raw fields as received.
+std_msgs/Header header
+float64 x
+float64 y
+float64 yaw
+float64 v
+float64 w
+float64 left_wheel
+float64 right_wheel
+float64 battery_voltage
+float64 gyro_rate
+bool motors_enabled
+bool estop
+bool left_stall
+bool right_stall
+uint16 front_bumpers
+uint16 rear_bumpers
+int32 x_raw
+int32 y_raw
+int32 th_raw
+int32 left_vel_mm_s
+int32 right_vel_mm_s
+int32 battery_dv
+int32 stall_bumpers
+int32 control
+int32 flags
+int32 compass
+int32 grip_state
+int32 anport
+int32 analog
+int32 digin
+int32 digout
+int32 battery_x10
+int32 charge_state
+int32 rotvel_x10
+int32 fault_flags
+bool moving
+uint8[] sonar_index
+uint16[] sonar_range_mm
+""",
+    "p3dx_msgs/msg/SafetyEvent": """\
+# One override of the policy's action by the safety supervisor.
+std_msgs/Header header
+string rule
+float64 policy_v
+float64 policy_w
+float64 command_v
+float64 command_w
+""",
+}
+
+#: map_server / tf2 static QoS: KEEP_LAST 1, RELIABLE, TRANSIENT_LOCAL ("latched").
+_INFINITE = QosTime(2147483647, 4294967295)
+LATCHED_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
+                  _INFINITE, _INFINITE, QosLiveliness.AUTOMATIC, _INFINITE, False)
+_LATCHED_TOPICS = ("/map", "/tf_static")
+
+#: Topic -> message type: the whole bag layout in one place.
+TOPICS: dict[str, str] = {
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/scan": "sensor_msgs/msg/LaserScan",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/odometry/filtered": "nav_msgs/msg/Odometry",
+    "/cmd_vel": "geometry_msgs/msg/Twist",
+    "/policy/cmd_vel": "geometry_msgs/msg/Twist",
+    "/map": "nav_msgs/msg/OccupancyGrid",
+    "/goal_pose": "geometry_msgs/msg/PoseStamped",
+    "/explorer/waypoint": "geometry_msgs/msg/PoseStamped",
+    "/plan": "nav_msgs/msg/Path",
+    "/explorer/nodes": "visualization_msgs/msg/MarkerArray",
+    "/explorer/pois": "visualization_msgs/msg/MarkerArray",
+    "/p3dx/sip": "p3dx_msgs/msg/Sip",
+    "/safety/events": "p3dx_msgs/msg/SafetyEvent",
+    "/ground_truth/odom": "nav_msgs/msg/Odometry",
+    "/ground_truth/collisions": "geometry_msgs/msg/PointStamped",
+}
+
+#: Marker colours (r, g, b, a) per node-memory namespace.
+NODE_COLOURS: dict[str, tuple[float, float, float, float]] = {
+    "open": (0.1, 0.8, 0.1, 1.0),
+    "visited": (0.2, 0.4, 1.0, 1.0),
+    "deleted": (0.9, 0.1, 0.1, 1.0),
+    "target": (1.0, 0.85, 0.0, 1.0),
+    "pois": (1.0, 0.5, 0.0, 1.0),
+}
+
+_DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
+_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+           "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
+           "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
+
+
+class BagError(P3dxError):
+    """A bag could not be written, or an unfinalised one could not be recovered."""
+
+
+def make_typestore(ros1: bool = False, distro: str = "humble") -> Any:
+    """The typestore the logger writes with: the distro's standard types plus :data:`CUSTOM_MSGS`.
+
+    ROS 1 (Noetic) has no ``tf2_msgs`` in rosbags' store, so ``TFMessage`` is registered from its
+    one-line definition.
+
+    :raises ConfigError: an unknown distro.
+    """
+    if ros1:
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        types = dict(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+    else:
+        if distro not in _DISTROS:
+            raise ConfigError(f"unknown ROS 2 distro {distro!r}; expected one of {', '.join(_DISTROS)}")
+        ts = get_typestore(_DISTROS[distro])
+        types = {}
+    for name, text in CUSTOM_MSGS.items():
+        types.update(get_types_from_msg(text, name))
+    ts.register(types)
+    return ts
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``yaw`` about +z (ROS order)."""
+    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+
+
+class _Builder:
+    """Builds messages for one typestore by keyword, filling every field not given with its zero value.
+
+    rosbags' message classes have no defaults, and ROS 1 and ROS 2 differ in a few fields (``seq`` in the
+    ROS 1 Header, the texture/mesh fields of a ROS 2 Marker); filling the rest from the type definition lets
+    one set of builders serve both.
+    """
+
+    def __init__(self, ts: Any) -> None:
+        self.ts = ts
+        self._fields: dict[str, list[tuple[str, Callable[[], Any]]]] = {}
+
+    def __call__(self, typename: str, **given: Any) -> Any:
+        fields = self._fields.get(typename)
+        if fields is None:
+            fields = self._fields[typename] = [(name, self._default(desc)) for name, desc in
+                                               self.ts.fielddefs[typename][1]]
+        for name, factory in fields:
+            if name not in given:
+                given[name] = factory()
+        return self.ts.types[typename](**given)
+
+    def _default(self, desc: tuple[Any, Any]) -> Callable[[], Any]:
+        kind, arg = desc
+        if kind == Nodetype.NAME:
+            return lambda: self(arg)
+        if kind == Nodetype.BASE:
+            base = arg[0]
+            if base == "string":
+                return str
+            if base == "bool":
+                return bool
+            return float if base.startswith("float") else int
+        (sub_kind, sub_arg), count = arg
+        length = count if kind == Nodetype.ARRAY else 0
+        if sub_kind == Nodetype.BASE and sub_arg[0] in _DTYPES:
+            dtype = _DTYPES[sub_arg[0]]
+            return lambda: np.zeros(length, dtype=dtype)
+        element = self._default((sub_kind, sub_arg))
+        return lambda: [element() for _ in range(length)]
+
+
+class BagLogger:
+    """Writes one mission's data as a ROS bag. Call :meth:`open`, the logging methods, then :meth:`close`.
+
+    Every logging method takes plain data (our own types, SI units, clock seconds). Topics are created the
+    first time they are written, so a bag holds only what the run produced.
+
+    :param path: the bag directory (ROS 2, must not exist) or ``.bag`` file (ROS 1, must not exist).
+    :param fmt: ``"mcap"`` (rosbag2, default) or ``"ros1"``.
+    :param distro: ROS 2 typestore, ``"humble"`` (default) or ``"jazzy"``; ignored for ROS 1.
+    :param version: rosbag2 metadata version (9; 8 for Humble's ``ros2 bag play``).
+    :param compress: zstd-compress MCAP chunks (viewers read them; maps shrink ~50x).
+    :param epoch_offset_ns: added to ``round(stamp * 1e9)`` for every bag time; None maps the first
+        stamp to the wall-clock time at which it arrives.
+    :param flush_period_s: close, flush and fsync the open chunk at least this often (wall seconds);
+        0 disables it.
+    :param fsync: also ``os.fsync`` on each flush (power-loss safety, not only SIGKILL).
+    :param wall_clock: monotonic seconds for the flush period (injectable for tests).
+    """
+
+    def __init__(self, path: str | Path, *, fmt: Literal["mcap", "ros1"] = "mcap", distro: str = "humble",
+                 version: int = 9, compress: bool = True, epoch_offset_ns: int | None = None,
+                 flush_period_s: float = 1.0, fsync: bool = True,
+                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+        if fmt not in ("mcap", "ros1"):
+            raise ConfigError(f"bag format must be 'mcap' or 'ros1', got {fmt!r}")
+        if version not in (8, 9):
+            raise ConfigError(f"rosbag2 version must be 8 or 9, got {version!r}")
+        self.path = Path(path)
+        self.fmt = fmt
+        self.ros1 = fmt == "ros1"
+        self.version = version
+        self.compress = compress
+        self.epoch_offset_ns = epoch_offset_ns
+        self.flush_period_s = flush_period_s
+        self.fsync = fsync
+        self._wall = wall_clock
+        self.ts = make_typestore(self.ros1, distro)
+        self._make = _Builder(self.ts)
+        self._writer: Any = None
+        self._connections: dict[str, Any] = {}
+        self._last_flush = 0.0
+        self._flush_ok = True
+        self._closed = False
+        self._warned_uneven = False
+        #: Messages written so far, per topic.
+        self.counts: dict[str, int] = {}
+        #: Serialised payload bytes written so far (before compression).
+        self.bytes_written = 0
+        #: Wall seconds spent inside the logging methods (building, serialising, writing, flushing).
+        self.busy_s = 0.0
+        #: Periodic flushes done.
+        self.flushes = 0
+
+    # ------------------------------------------------------------------ life cycle
+    def open(self) -> BagLogger:
+        """Create the bag.
+
+        :raises BagError: the path exists or cannot be created.
+        """
+        if self.path.exists():
+            raise BagError(f"{self.path}: already exists; a bag is never overwritten")
+        try:
+            if self.ros1:
+                from rosbags.rosbag1 import Writer as Writer1
+
+                self._writer = Writer1(self.path)
+                if self.compress:
+                    self._writer.set_compression(Writer1.CompressionFormat.LZ4)
+            else:
+                from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+                self._writer = Writer(self.path, version=self.version, storage_plugin=StoragePlugin.MCAP)
+                if self.compress:
+                    self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            self._writer.open()
+        except Exception as exc:  # rosbags' errors derive from Exception directly
+            self._writer = None
+            raise BagError(f"{self.path}: cannot create the bag ({exc})") from exc
+        self._last_flush = self._wall()
+        self._flush_ok = self._check_flush_hooks()
+        return self
+
+    def close(self) -> None:
+        """Write the index and metadata. Idempotent; call it in a ``finally`` (Ctrl-C included)."""
+        if self._closed or self._writer is None:
+            self._closed = True
+            return
+        self._closed = True
+        writer, self._writer = self._writer, None
+        writer.close()
+        log.info("bag %s closed: %d messages, %.1f MB", self.path, sum(self.counts.values()), self.bytes_written / 1e6)
+
+    def __enter__(self) -> BagLogger:
+        return self.open() if self._writer is None else self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()  # finalise even on an exception or Ctrl-C: a complete bag is what one wants then
+
+    @property
+    def storage_file(self) -> Path:
+        """The file the messages go to (``<dir>/<dir>.mcap`` or the ``.bag`` itself)."""
+        return self.path if self.ros1 else self.path / f"{self.path.name}.mcap"
+
+    # ------------------------------------------------------------------ time
+    def to_ns(self, stamp: float) -> int:
+        """Bag time (int ns) of a clock stamp (s)."""
+        if self.epoch_offset_ns is None:
+            self.epoch_offset_ns = time.time_ns() - round(stamp * 1e9)
+        return self.epoch_offset_ns + round(stamp * 1e9)
+
+    def _header(self, t_ns: int, frame: str) -> Any:
+        stamp = self._make("builtin_interfaces/msg/Time", sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+        return self._make("std_msgs/msg/Header", stamp=stamp, frame_id=frame)
+
+    # ------------------------------------------------------------------ geometry builders
+    def _pose(self, x: float, y: float, yaw: float) -> Any:
+        qx, qy, qz, qw = yaw_quaternion(yaw)
+        return self._make("geometry_msgs/msg/Pose",
+                          position=self._make("geometry_msgs/msg/Point", x=float(x), y=float(y), z=0.0),
+                          orientation=self._make("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw))
+
+    def _transform(self, t_ns: int, parent: str, child: str, pose: Pose2) -> Any:
+        qx, qy, qz, qw = yaw_quaternion(pose[2])
+        tf = self._make("geometry_msgs/msg/Transform",
+                        translation=self._make("geometry_msgs/msg/Vector3", x=float(pose[0]), y=float(pose[1]), z=0.0),
+                        rotation=self._make("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw))
+        return self._make("geometry_msgs/msg/TransformStamped", header=self._header(t_ns, parent),
+                          child_frame_id=child, transform=tf)
+
+    def _twist(self, v: float, w: float) -> Any:
+        vec = "geometry_msgs/msg/Vector3"
+        return self._make("geometry_msgs/msg/Twist", linear=self._make(vec, x=float(v), y=0.0, z=0.0),
+                          angular=self._make(vec, x=0.0, y=0.0, z=float(w)))
+
+    def _odometry(self, t_ns: int, frame: str, child: str, pose: Pose2, v: float, w: float,
+                  pose_cov: Sequence[float] | None, twist_cov: Sequence[float] | None) -> Any:
+        def cov(c: Sequence[float] | None) -> np.ndarray:
+            arr = np.zeros(36) if c is None else np.ascontiguousarray(c, dtype=np.float64).ravel()
+            if arr.size != 36:
+                raise ConfigError(f"a covariance needs 36 values (6x6 row-major), got {arr.size}")
+            return arr
+
+        return self._make(
+            "nav_msgs/msg/Odometry", header=self._header(t_ns, frame), child_frame_id=child,
+            pose=self._make("geometry_msgs/msg/PoseWithCovariance", pose=self._pose(*pose), covariance=cov(pose_cov)),
+            twist=self._make("geometry_msgs/msg/TwistWithCovariance", twist=self._twist(v, w),
+                             covariance=cov(twist_cov)))
+
+    def _pose_stamped(self, t_ns: int, frame: str, x: float, y: float, yaw: float) -> Any:
+        return self._make("geometry_msgs/msg/PoseStamped", header=self._header(t_ns, frame), pose=self._pose(x, y, yaw))
+
+    # ------------------------------------------------------------------ what the mission logs
+    def static_tf(self, stamp: float, laser_mount: Pose2, *, laser_frame: str = "laser") -> None:
+        """``/tf_static``: base_link -> laser. Call once, first (before any sensor message)."""
+        t = self.to_ns(stamp)
+        self._write("/tf_static", t, self._make("tf2_msgs/msg/TFMessage",
+                                                transforms=[self._transform(t, "base_link", laser_frame, laser_mount)]))
+
+    def scan(self, scan: Scan, *, frame: str = "laser") -> None:
+        """``/scan``: one sweep. Angles are taken as evenly spaced from the first to the last beam."""
+        n = scan.ranges.size
+        a0 = float(scan.angles[0]) if n else 0.0
+        a1 = float(scan.angles[-1]) if n else 0.0
+        inc = (a1 - a0) / (n - 1) if n > 1 else 0.0
+        if n > 2 and not self._warned_uneven:
+            err = float(np.max(np.abs(scan.angles - (a0 + inc * np.arange(n)))))
+            if err > 0.5 * abs(inc):
+                self._warned_uneven = True
+                log.warning("scan angles are not evenly spaced (off by up to %.4f rad); LaserScan assumes they are", err)
+        t = self.to_ns(scan.stamp)
+        msg = self._make(
+            "sensor_msgs/msg/LaserScan", header=self._header(t, frame), angle_min=a0, angle_max=a1,
+            angle_increment=inc,
+            # a rotating-mirror scanner turns a full circle per scan_time, so one step takes inc/2pi of it
+            time_increment=abs(inc) / (2.0 * math.pi) * float(scan.scan_time), scan_time=float(scan.scan_time),
+            range_min=float(scan.range_min), range_max=float(scan.range_max),
+            ranges=np.ascontiguousarray(scan.ranges, dtype="<f4"),
+            intensities=np.ascontiguousarray(scan.intensities, dtype="<f4"))
+        self._write("/scan", t, msg)
+
+    def odometry(self, stamp: float, odom_pose: Pose2, *, velocity: tuple[float, float] = (0.0, 0.0),
+                 pose_covariance: Sequence[float] | None = None,
+                 twist_covariance: Sequence[float] | None = None) -> None:
+        """``/odom``: odom -> base_link (wheel odometry), body twist (v, w) in base_link, 6x6 covariances."""
+        t = self.to_ns(stamp)
+        self._write("/odom", t, self._odometry(t, "odom", "base_link", odom_pose, *velocity,
+                                               pose_covariance, twist_covariance))
+
+    def fused_pose(self, estimate: Any) -> None:
+        """``/odometry/filtered``: the EKF's :class:`~p3dx_driver.odometry.ekf.PoseEstimate` (map -> base_link)."""
+        t = self.to_ns(estimate.stamp)
+        self._write("/odometry/filtered", t, self._odometry(
+            t, "map", "base_link", (estimate.x, estimate.y, estimate.yaw), estimate.v, estimate.w,
+            estimate.pose_covariance, estimate.twist_covariance))
+
+    def tf(self, stamp: float, odom_pose: Pose2, map_to_odom: Pose2 | None = None) -> None:
+        """``/tf``: odom -> base_link and, when given, map -> odom (never map -> base_link: REP-105)."""
+        t = self.to_ns(stamp)
+        tfs = [self._transform(t, "odom", "base_link", odom_pose)]
+        if map_to_odom is not None:
+            tfs.append(self._transform(t, "map", "odom", map_to_odom))
+        self._write("/tf", t, self._make("tf2_msgs/msg/TFMessage", transforms=tfs))
+
+    def cmd_vel(self, stamp: float, command: tuple[float, float],
+                policy_action: tuple[float, float] | None = None) -> None:
+        """``/cmd_vel``: (v m/s, w rad/s) sent to the robot; ``/policy/cmd_vel``: the policy's own action."""
+        t = self.to_ns(stamp)
+        self._write("/cmd_vel", t, self._twist(*command))
+        if policy_action is not None:
+            self._write("/policy/cmd_vel", t, self._twist(*policy_action))
+
+    def map(self, stamp: float, grid: Any) -> None:
+        """``/map``: an :class:`~explorer.mapping.occupancy.OccupancyGrid` or a map-file ``OccupancyMap``."""
+        if hasattr(grid, "to_int8"):
+            if grid.log_odds.size == 0:
+                return  # nothing mapped yet
+            cells, (ox, oy), res = grid.to_int8(), grid.origin, grid.resolution
+        else:
+            cells, (ox, oy, _), res = grid.occupancy, grid.origin, grid.resolution
+        h, w = cells.shape
+        t = self.to_ns(stamp)
+        info = self._make("nav_msgs/msg/MapMetaData", map_load_time=self._header(t, "").stamp,
+                          resolution=float(res), width=int(w), height=int(h), origin=self._pose(ox, oy, 0.0))
+        # row 0 of our grids is the bottom (smallest y), as in nav_msgs: data[iy * W + ix]
+        self._write("/map", t, self._make("nav_msgs/msg/OccupancyGrid", header=self._header(t, "map"), info=info,
+                                          data=np.ascontiguousarray(cells, dtype=np.int8).ravel()))
+
+    def goal(self, stamp: float, goal: tuple[float, float] | Pose2) -> None:
+        """``/goal_pose``: the global goal in the map frame."""
+        t = self.to_ns(stamp)
+        self._write("/goal_pose", t, self._pose_stamped(t, "map", goal[0], goal[1], goal[2] if len(goal) > 2 else 0.0))
+
+    def waypoint(self, stamp: float, waypoint: Sequence[float] | np.ndarray | None,
+                 robot_xy: Sequence[float] | None = None) -> None:
+        """``/explorer/waypoint``: where the policy is sent (facing away from ``robot_xy`` when given)."""
+        if waypoint is None:
+            return
+        yaw = 0.0
+        if robot_xy is not None:
+            yaw = math.atan2(float(waypoint[1]) - float(robot_xy[1]), float(waypoint[0]) - float(robot_xy[0]))
+        t = self.to_ns(stamp)
+        self._write("/explorer/waypoint", t, self._pose_stamped(t, "map", float(waypoint[0]), float(waypoint[1]), yaw))
+
+    def plan(self, stamp: float, path: np.ndarray | None) -> None:
+        """``/plan``: the planner's path (P, 2) in the map frame; nothing when there is none."""
+        if path is None:
+            return
+        t = self.to_ns(stamp)
+        poses = [self._pose_stamped(t, "map", float(x), float(y), 0.0) for x, y in np.asarray(path)[:, :2]]
+        self._write("/plan", t, self._make("nav_msgs/msg/Path", header=self._header(t, "map"), poses=poses))
+
+    def nodes(self, stamp: float, *, open_nodes: np.ndarray | None = None, visited: np.ndarray | None = None,
+              deleted: np.ndarray | None = None, target: Sequence[float] | np.ndarray | None = None) -> None:
+        """``/explorer/nodes``: node memory as one SPHERE_LIST marker per list (open, visited, deleted, target)."""
+        t = self.to_ns(stamp)
+        markers = []
+        for i, (ns, pts, size) in enumerate((("open", open_nodes, 0.3), ("visited", visited, 0.25),
+                                             ("deleted", deleted, 0.25),
+                                             ("target", None if target is None else [target], 0.5))):
+            markers.append(self._points_marker(t, ns, i, pts, size))
+        self._write("/explorer/nodes", t, self._make("visualization_msgs/msg/MarkerArray", markers=markers))
+
+    def pois(self, stamp: float, pois: np.ndarray | None) -> None:
+        """``/explorer/pois``: POIs (N, 2) found this cycle (an empty list clears the previous ones)."""
+        t = self.to_ns(stamp)
+        marker = self._points_marker(t, "pois", 0, pois, 0.2)
+        self._write("/explorer/pois", t, self._make("visualization_msgs/msg/MarkerArray", markers=[marker]))
+
+    def _points_marker(self, t_ns: int, ns: str, mid: int, pts: Any, size: float) -> Any:
+        arr = np.zeros((0, 2)) if pts is None else np.asarray(pts, dtype=float).reshape(-1, 2)
+        r, g, b, a = NODE_COLOURS[ns]
+        point = "geometry_msgs/msg/Point"
+        return self._make(
+            "visualization_msgs/msg/Marker", header=self._header(t_ns, "map"), ns=ns, id=mid,
+            type=7, action=0,  # SPHERE_LIST, ADD: an empty list replaces the previous one
+            pose=self._pose(0.0, 0.0, 0.0),
+            scale=self._make("geometry_msgs/msg/Vector3", x=size, y=size, z=size),
+            color=self._make("std_msgs/msg/ColorRGBA", r=r, g=g, b=b, a=a),
+            points=[self._make(point, x=float(x), y=float(y), z=0.0) for x, y in arr])
+
+    def sip(self, state: Any) -> None:
+        """``/p3dx/sip``: one :class:`~p3dx_driver.robot.RobotState`, SI fields plus its raw SIP."""
+        t = self.to_ns(state.stamp)
+        sip = state.sip
+
+        def opt(v: int | None) -> int:
+            return -1 if v is None else int(v)
+
+        sonar = np.asarray(sip.sonar, dtype=np.int64).reshape(-1, 2)
+        msg = self._make(
+            "p3dx_msgs/msg/Sip", header=self._header(t, "base_link"), x=state.x, y=state.y, yaw=state.yaw,
+            v=state.v, w=state.w, left_wheel=state.left_wheel_m_s, right_wheel=state.right_wheel_m_s,
+            battery_voltage=state.battery_v, gyro_rate=math.nan if state.gyro_rad_s is None else state.gyro_rad_s,
+            motors_enabled=bool(state.motors_enabled), estop=bool(state.estop), left_stall=bool(state.left_stall),
+            right_stall=bool(state.right_stall), front_bumpers=int(state.front_bumpers),
+            rear_bumpers=int(state.rear_bumpers), x_raw=sip.x_raw, y_raw=sip.y_raw, th_raw=sip.th_raw,
+            left_vel_mm_s=sip.left_vel_mm_s, right_vel_mm_s=sip.right_vel_mm_s, battery_dv=sip.battery_dv,
+            stall_bumpers=sip.stall_bumpers, control=sip.control, flags=sip.flags, compass=sip.compass,
+            grip_state=opt(sip.grip_state), anport=opt(sip.anport), analog=opt(sip.analog), digin=opt(sip.digin),
+            digout=opt(sip.digout), battery_x10=opt(sip.battery_x10), charge_state=opt(sip.charge_state),
+            rotvel_x10=opt(sip.rotvel_x10), fault_flags=opt(sip.fault_flags), moving=bool(sip.moving),
+            sonar_index=np.ascontiguousarray(sonar[:, 0], dtype=np.uint8),
+            sonar_range_mm=np.ascontiguousarray(sonar[:, 1], dtype=np.uint16))
+        self._write("/p3dx/sip", t, msg)
+
+    def safety(self, event: Any) -> None:
+        """``/safety/events``: one :class:`~explorer.safety.SafetyEvent` (rule, policy action, command)."""
+        t = self.to_ns(event.stamp)
+        self._write("/safety/events", t, self._make(
+            "p3dx_msgs/msg/SafetyEvent", header=self._header(t, "base_link"), rule=str(event.rule),
+            policy_v=float(event.policy_action[0]), policy_w=float(event.policy_action[1]),
+            command_v=float(event.command[0]), command_w=float(event.command[1])))
+
+    def ground_truth(self, sample: Any, *, frame: str = "map") -> None:
+        """``/ground_truth/odom``: an emulator :class:`~p3dx_driver.emulator.arcos_robot.TruthSample`.
+
+        The sample must already be in ``frame`` (see :func:`explorer.report.truth_in_map`).
+        """
+        t = self.to_ns(sample.t)
+        self._write("/ground_truth/odom", t, self._odometry(t, frame, "base_link", (sample.x, sample.y, sample.yaw),
+                                                            sample.v, sample.w, None, None))
+
+    def collision(self, event: Any, *, frame: str = "map") -> None:
+        """``/ground_truth/collisions``: where an emulator :class:`CollisionEvent` began."""
+        t = self.to_ns(event.t)
+        point = self._make("geometry_msgs/msg/Point", x=float(event.x), y=float(event.y), z=0.0)
+        self._write("/ground_truth/collisions", t,
+                    self._make("geometry_msgs/msg/PointStamped", header=self._header(t, frame), point=point))
+
+    # ------------------------------------------------------------------ writing
+    def _write(self, topic: str, t_ns: int, msg: Any) -> None:
+        if self._writer is None:
+            raise BagError(f"{self.path}: the bag is {'closed' if self._closed else 'not open'}")
+        t0 = time.perf_counter()
+        conn = self._connections.get(topic)
+        typename = TOPICS[topic]
+        if conn is None:
+            conn = self._connections[topic] = self._add_connection(topic, typename)
+        data = self.ts.serialize_ros1(msg, typename) if self.ros1 else self.ts.serialize_cdr(msg, typename)
+        self._writer.write(conn, t_ns, data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self.bytes_written += len(data)
+        if self.flush_period_s > 0 and self._wall() - self._last_flush >= self.flush_period_s:
+            self.flush()
+        self.busy_s += time.perf_counter() - t0
+
+    def _add_connection(self, topic: str, typename: str) -> Any:
+        latched = topic in _LATCHED_TOPICS
+        if self.ros1:
+            return self._writer.add_connection(topic, typename, typestore=self.ts, latching=1 if latched else None)
+        return self._writer.add_connection(topic, typename, typestore=self.ts,
+                                           offered_qos_profiles=[LATCHED_QOS] if latched else [])
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to disk (and fsync), so a SIGKILL now loses nothing written."""
+        self._last_flush = self._wall()
+        if self._writer is None or not self._flush_ok:
+            return
+        try:
+            if self.ros1:
+                w = self._writer
+                w.write_chunk(w.chunks[-1])
+                bio = w.bio
+            else:
+                storage = self._writer.storage
+                if storage.chunk.bio.tell():
+                    storage.close_chunk()
+                bio = storage.bio
+            bio.flush()
+            if self.fsync:
+                os.fsync(bio.fileno())
+        except AttributeError as exc:  # rosbags changed its internals: keep logging, lose crash safety
+            self._flush_ok = False
+            log.warning("rosbags internals changed (%s): bags are no longer flushed every %.1f s; a crash "
+                        "may lose up to 1 MiB of messages", exc, self.flush_period_s)
+            return
+        self.flushes += 1
+
+    def _check_flush_hooks(self) -> bool:
+        w = self._writer
+        if self.ros1:
+            ok = callable(getattr(w, "write_chunk", None)) and hasattr(w, "chunks") and hasattr(w, "bio")
+        else:
+            st = getattr(w, "storage", None)
+            ok = callable(getattr(st, "close_chunk", None)) and hasattr(st, "bio") and hasattr(st, "chunk")
+        if not ok and self.flush_period_s > 0:
+            log.warning("this rosbags version lacks the chunk-flush internals; a crash may lose up to 1 MiB")
+        return ok
+
+
+# ====================================================================== recovery
+def _is_readable(path: Path) -> bool:
+    try:
+        if path.is_file() and path.suffix == ".bag":
+            from rosbags.rosbag1 import Reader as Reader1
+
+            with Reader1(path):
+                return True
+        from rosbags.rosbag2 import Reader
+
+        with Reader(path):
+            return True
+    except Exception:  # any reader error means "not readable as it is"
+        return False
+
+
+def recover_bag(path: str | Path, dst: str | Path | None = None) -> Path:
+    """Turn an unfinalised bag (writer killed, power lost) into a readable one; return its path.
+
+    A bag that already opens is returned as it is. Otherwise every complete chunk is copied, in order,
+    into a new bag next to it: ``<dir>_recovered/`` for a rosbag2 MCAP bag directory or bare ``.mcap``
+    file, ``<name>_recovered.bag`` for ROS 1. Messages of the chunk that was open at the crash are lost
+    (about ``flush_period_s`` of them with :class:`BagLogger`). The original is never modified.
+
+    :param dst: where to write the recovered bag instead (must not exist).
+    :raises BagError: nothing recoverable (no messages, not a bag), or ``dst`` exists.
+    """
+    src = Path(path)
+    if not src.exists():
+        raise BagError(f"{src}: no such bag")
+    if _is_readable(src):
+        return src
+    if src.suffix == ".bag":
+        out = Path(dst) if dst is not None else src.with_name(f"{src.stem}_recovered.bag")
+        _check_dst(out)
+        _recover_ros1(src, out)
+    else:
+        mcap = src if src.is_file() else _single_mcap(src)
+        out = Path(dst) if dst is not None else src.with_name(f"{src.name if src.is_dir() else src.stem}_recovered")
+        _check_dst(out)
+        try:
+            _recover_mcap(mcap, out)
+        except BaseException:
+            shutil.rmtree(out, ignore_errors=True)
+            raise
+    return out
+
+
+def _check_dst(out: Path) -> None:
+    if out.exists():
+        raise BagError(f"{out}: already exists; remove it or pass another destination")
+
+
+def _single_mcap(directory: Path) -> Path:
+    files = sorted(directory.glob("*.mcap"))
+    if len(files) != 1:
+        raise BagError(f"{directory}: expected one .mcap file, found {len(files)}")
+    return files[0]
+
+
+def _recover_mcap(src: Path, out: Path) -> None:
+    try:
+        from mcap.exceptions import McapError
+        from mcap.reader import NonSeekingReader
+    except ImportError:
+        raise BagError("recovering an MCAP bag needs the 'mcap' package (pip install mcap)") from None
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.metadata import parse_qos
+
+    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns: dict[int, Any] = {}
+    count = 0
+    try:
+        with src.open("rb") as f:
+            reader = NonSeekingReader(f, validate_crcs=True)
+            try:
+                for schema, channel, message in reader.iter_messages(log_time_order=False):
+                    conn = conns.get(channel.id)
+                    if conn is None:
+                        if schema is None or channel.message_encoding != "cdr":
+                            continue
+                        text = schema.data.decode()
+                        store = get_typestore(Stores.EMPTY)
+                        store.register(get_types_from_msg(text, schema.name))
+                        qos = channel.metadata.get("offered_qos_profiles", "")
+                        conn = conns[channel.id] = writer.add_connection(
+                            channel.topic, schema.name, msgdef=text, rihs01=store.hash_rihs01(schema.name),
+                            offered_qos_profiles=parse_qos(qos) if qos else [])
+                    writer.write(conn, message.log_time, message.data)
+                    count += 1
+            except (McapError, EOFError, ValueError, OSError) as exc:  # the truncated tail
+                log.info("%s: stopped at the truncated tail after %d messages (%s)", src, count, exc)
+    finally:
+        writer.close()
+    if count == 0:
+        shutil.rmtree(out, ignore_errors=True)
+        raise BagError(f"{src}: no complete chunk to recover")
+    log.info("recovered %d messages from %s into %s", count, src, out)
+
+
+def _recover_ros1(src: Path, out: Path) -> None:
+    """Walk an unindexed ROS 1 bag chunk by chunk with rosbags' own record parser and re-write it."""
+    import bz2
+    from io import BytesIO
+
+    import lz4.frame
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, read_bytes, read_uint32
+    from rosbags.typesys.msg import normalize_msgtype
+
+    decompress = {"none": lambda b: b, "bz2": bz2.decompress, "lz4": lz4.frame.decompress}
+    conn_defs: dict[int, dict[str, Any]] = {}
+    msgs: list[tuple[int, int, bytes]] = []
+    size = src.stat().st_size
+    with src.open("rb") as f:
+        if f.read(13) != b"#ROSBAG V2.0\n":
+            raise BagError(f"{src}: not a ROS 1 (v2.0) bag")
+        try:
+            Header.read(f, RecordType.BAGHEADER)
+            read_bytes(f, read_uint32(f))  # the header record's padding
+            while f.tell() < size:
+                header = Header.read(f)
+                data = read_bytes(f, read_uint32(f))
+                if header.get_uint8("op") != RecordType.CHUNK:
+                    continue  # IDXDATA: the index is rebuilt by the writer
+                data = decompress[header.get_string("compression")](data)
+                chunk = BytesIO(data)
+                while chunk.tell() < len(data):
+                    inner = Header.read(chunk)
+                    body = read_bytes(chunk, read_uint32(chunk))
+                    op = inner.get_uint8("op")
+                    if op == RecordType.CONNECTION:
+                        info = Header.read(BytesIO(len(body).to_bytes(4, "little") + body))
+                        conn_defs.setdefault(inner.get_uint32("conn"), {
+                            "topic": inner.get_string("topic"), "type": info.get_string("type"),
+                            "md5sum": info.get_string("md5sum"), "msgdef": info.get_string("message_definition"),
+                            "latching": int(info["latching"]) if "latching" in info else None})
+                    elif op == RecordType.MSGDATA:
+                        msgs.append((inner.get_uint32("conn"), inner.get_time("time"), body))
+        except ReaderError as exc:
+            log.info("%s: stopped at the truncated tail (%s)", src, exc)
+    if not msgs:
+        raise BagError(f"{src}: no complete chunk to recover")
+    writer = Writer1(out)
+    writer.open()
+    try:
+        conns: dict[int, Any] = {}
+        for cid, t_ns, body in msgs:
+            conn = conns.get(cid)
+            if conn is None:
+                d = conn_defs[cid]
+                conn = conns[cid] = writer.add_connection(d["topic"], normalize_msgtype(d["type"]), msgdef=d["msgdef"],
+                                                          md5sum=d["md5sum"], latching=d["latching"])
+            writer.write(conn, t_ns, body)
+    finally:
+        writer.close()
+    log.info("recovered %d messages from %s into %s", len(msgs), src, out)
+
+
+def iter_topics(path: str | Path) -> Iterable[tuple[str, int]]:
+    """(topic, message count) of a readable bag, for a quick look (``p3dx-bag-recover --list``)."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(path)]) as reader:
+        counts: dict[str, int] = {}
+        for c in reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+    return sorted(counts.items())
