@@ -2,7 +2,8 @@
 
 Written with rosbags (no hand-made CDR, no ROS install). By default a ROS 2 bag: a directory with
 ``metadata.yaml`` and one ``<dir>.mcap`` file (rosbag2 version 9, MCAP storage, zstd-compressed chunks,
-Humble types); ``fmt="ros1"`` writes a single ROS 1 ``.bag`` (Noetic types) instead.
+Humble types, or Jazzy with ``distro="jazzy"``); ``fmt="ros1"`` writes a single ROS 1 ``.bag`` (Noetic types,
+LZ4 chunks) instead. PlotJuggler 4 no longer reads ROS 1, so ``.bag`` is for ROS 1 tooling only.
 
 Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> laser``)::
 
@@ -49,6 +50,7 @@ Crash safety: Ctrl-C is safe as long as the caller calls :meth:`BagLogger.close`
 writes the index and ``metadata.yaml``); do not wrap a long run in ``with Writer(...)``, which aborts on any
 exception. Against SIGKILL and power loss, the open MCAP chunk (or ROS 1 chunk) is closed, flushed and
 fsync'ed every ``flush_period_s`` (1 s) of wall time, so an unfinalised bag loses at most about that much.
+The fsync runs on a helper thread so that a slow disk never stalls a control cycle.
 This uses two private parts of rosbags 0.11 (``Writer.storage.close_chunk()`` / ``.bio`` for MCAP,
 ``rosbag1.Writer.write_chunk()`` / ``.chunks`` / ``.bio`` for ROS 1); they are pinned by
 ``tests/explorer/test_bag.py``, and if a rosbags release removes them the logger warns once and keeps
@@ -66,6 +68,7 @@ import logging
 import math
 import os
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -267,7 +270,8 @@ class BagLogger:
         stamp to the wall-clock time at which it arrives.
     :param flush_period_s: close, flush and fsync the open chunk at least this often (wall seconds);
         0 disables it.
-    :param fsync: also ``os.fsync`` on each flush (power-loss safety, not only SIGKILL).
+    :param fsync: also ``os.fsync`` after each flush (power-loss safety, not only SIGKILL). The fsync runs
+        on a helper thread, so a slow disk never stalls the control cycle (measured: up to ~90 ms inline).
     :param wall_clock: monotonic seconds for the flush period (injectable for tests).
     """
 
@@ -302,8 +306,13 @@ class BagLogger:
         self.bytes_written = 0
         #: Wall seconds spent inside the logging methods (building, serialising, writing, flushing).
         self.busy_s = 0.0
-        #: Periodic flushes done.
+        #: Periodic flushes done, and fsyncs completed by the helper thread.
         self.flushes = 0
+        self.fsyncs = 0
+        self._syncer: threading.Thread | None = None
+        self._sync_wanted = threading.Event()
+        self._sync_stop = False
+        self._sync_fd = -1
 
     # ------------------------------------------------------------------ life cycle
     def open(self) -> BagLogger:
@@ -340,6 +349,7 @@ class BagLogger:
             self._closed = True
             return
         self._closed = True
+        self._stop_syncer()
         writer, self._writer = self._writer, None
         writer.close()
         log.info("bag %s closed: %d messages, %.1f MB", self.path, sum(self.counts.values()), self.bytes_written / 1e6)
@@ -592,7 +602,10 @@ class BagLogger:
         if conn is None:
             conn = self._connections[topic] = self._add_connection(topic, typename)
         data = self.ts.serialize_ros1(msg, typename) if self.ros1 else self.ts.serialize_cdr(msg, typename)
-        self._writer.write(conn, t_ns, data)
+        try:
+            self._writer.write(conn, t_ns, data)
+        except OSError as exc:  # disk full, storage removed: name the bag
+            raise BagError(f"{self.path}: writing {topic} failed ({exc.strerror or exc})") from exc
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.bytes_written += len(data)
         if self.flush_period_s > 0 and self._wall() - self._last_flush >= self.flush_period_s:
@@ -623,13 +636,41 @@ class BagLogger:
                 bio = storage.bio
             bio.flush()
             if self.fsync:
-                os.fsync(bio.fileno())
+                self._request_fsync(bio.fileno())
         except AttributeError as exc:  # rosbags changed its internals: keep logging, lose crash safety
             self._flush_ok = False
             log.warning("rosbags internals changed (%s): bags are no longer flushed every %.1f s; a crash "
                         "may lose up to 1 MiB of messages", exc, self.flush_period_s)
             return
         self.flushes += 1
+
+    def _request_fsync(self, fd: int) -> None:
+        if self._syncer is None:
+            self._sync_fd = fd
+            self._syncer = threading.Thread(target=self._sync_loop, name="bag-fsync", daemon=True)
+            self._syncer.start()
+        self._sync_wanted.set()
+
+    def _sync_loop(self) -> None:
+        while True:
+            self._sync_wanted.wait()
+            self._sync_wanted.clear()
+            try:
+                os.fsync(self._sync_fd)  # also on the stop request, so the last flush is synced too
+                self.fsyncs += 1
+            except OSError as exc:  # a full or failing disk: say so once, keep logging to the page cache
+                log.warning("fsync of %s failed: %s", self.storage_file, exc)
+                return
+            if self._sync_stop:
+                return
+
+    def _stop_syncer(self) -> None:
+        """Join the fsync thread before the file (and its descriptor) is closed."""
+        if self._syncer is not None:
+            self._sync_stop = True
+            self._sync_wanted.set()
+            self._syncer.join()
+            self._syncer = None
 
     def _check_flush_hooks(self) -> bool:
         w = self._writer

@@ -335,6 +335,7 @@ def test_periodic_flush_puts_every_message_on_disk(tmp_path: Path, fmt: str) -> 
         snapshot.mkdir()
         shutil.copy(bag.storage_file, snapshot / "snap.mcap")
     bag.close()
+    assert bag.fsyncs >= 1 and bag._syncer is None  # the fsync thread ran and was joined before the file closed
     recovered = recover_bag(snapshot)
     assert recovered != snapshot
     msgs = _read_all(recovered)
