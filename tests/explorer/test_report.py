@@ -33,8 +33,8 @@ def _grid() -> OccupancyGrid:
 def _result() -> MissionResult:
     t = np.arange(0.0, 10.0, 0.1)
     traj = [(ti, 0.2 * ti, 0.0, 0.0) for ti in t]
-    return MissionResult("reached", "goal in sight", 10.0, 2.0, 1, 0.42,
-                         cycle_compute_s=[0.010] * 98 + [0.030, 0.050], trajectory=traj,
+    return MissionResult(outcome="reached", reason="goal in sight", duration_s=10.0, distance_m=2.0, contacts=1,
+                         min_clearance_m=0.42, cycle_compute_s=[0.010] * 98 + [0.030, 0.050], trajectory=traj,
                          waypoints=[(1.0, 0.0), (2.0, 0.0)],
                          safety_events=[SafetyEvent(3.0, "front_stop", (0.4, 0.0), (0.0, 0.0))], first_motion_s=0.3)
 
