@@ -78,7 +78,9 @@ def bench_full(seeds: list[int], minutes: float) -> dict[str, object]:
 
     out: dict[str, object] = {}
     for seed in seeds:
-        cfg = TrainConfig(seed=seed, time_budget_s=minutes * 60, stop_at_target=True, out_dir="runs/bench")
+        cfg = TrainConfig(
+            seed=seed, total_env_steps=10**9, time_budget_s=minutes * 60, stop_at_target=True, out_dir="runs/bench"
+        )
         res = train(cfg, progress=False)
         out[str(seed)] = res.time_to_target_s
     return {"train_to_95pct_wall_s": out, "train_budget_s": minutes * 60}
