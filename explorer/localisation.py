@@ -15,12 +15,13 @@ transform is the expensive part of a match.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate, odometry_rates
-from p3dx_driver.odometry.frames import Pose2, compose, inverse
+from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate
+from p3dx_driver.odometry.frames import Pose2, between, compose, inverse
 from p3dx_driver.odometry.scan_match import DistanceField, MatchParams, MatchResult, match, scan_points
 from p3dx_driver.robot import RobotState
 
@@ -39,6 +40,8 @@ class LocaliserParams:
     warmup_scans: int = 1
     #: Fold each scan into the grid at the fused pose. Off when something else maps (the GDAE step does).
     update_map: bool = True
+    #: Above this yaw rate (rad/s) a 10 Hz sweep is smeared by more than about 2 degrees: skip matching it.
+    max_match_turn_rad_s: float = 0.35
     match: MatchParams = MatchParams()
     noise: EkfNoise = EkfNoise()
 
@@ -60,6 +63,9 @@ class Localiser:
         self.matches_accepted = 0
         self.matches_rejected = 0
         self.last_match: MatchResult | None = None
+        self.matches_skipped = 0
+        #: Fused poses at recent SIPs, to look up where the robot was when a scan was taken.
+        self._history: deque[tuple[float, Pose2]] = deque(maxlen=20)
 
     # ------------------------------------------------------------------ inputs
     def on_state(self, state: RobotState) -> None:
@@ -75,33 +81,56 @@ class Localiser:
         dt = state.stamp - t0
         if dt <= 0:
             return
-        v, w = odometry_rates(prev, odom, dt)
-        self.ekf.predict(state.stamp)
-        self.ekf.update_odometry(v, w)
-        if state.gyro_rad_s is not None:
-            self.ekf.update_gyro(state.gyro_rad_s)
+        self.ekf.predict_odometry(between(prev, odom), dt, state.gyro_rad_s)
         self._last_odom = (state.stamp, odom)
+        self._history.append((state.stamp, self.ekf.pose))
 
     def on_scan(self, scan: Scan) -> MatchResult | None:
-        """One scan: correct the pose by matching it to the map, then add it to the map at the fused pose."""
+        """One scan: correct the pose by matching it to the map, then add it to the map.
+
+        A scanner sweeps for ``scan.scan_time`` and the scan arrives after it: the match is made at the
+        fused pose of the sweep's middle, and its correction carried forward to now (the usual delayed-
+        measurement approximation). While the robot turns faster than ``max_match_turn_rad_s`` the sweep is
+        smeared by the turn, so the pose is left to odometry and the gyro for that scan.
+        """
         if self.ekf is None:
             return None
-        self.ekf.predict(scan.stamp)
         result = None
         self._scans += 1
-        if self._scans > self.params.warmup_scans:
+        at = self.pose_at(scan.stamp + 0.5 * scan.scan_time)
+        turning = abs(self.ekf.state[4]) > self.params.max_match_turn_rad_s
+        if self._scans > self.params.warmup_scans and turning:
+            self.matches_skipped += 1
+        elif self._scans > self.params.warmup_scans:
             field = self._field_for(scan.stamp)
             pts = scan_points(scan.angles, scan.ranges, scan.range_min, scan.range_max)
-            result = match(field, pts, self.laser_mount, self.ekf.pose, self.params.match)
+            result = match(field, pts, self.laser_mount, at, self.params.match)
             self.last_match = result
             if result.accepted:
                 self.matches_accepted += 1
-                self.ekf.update_pose(result.pose, result.covariance)
+                now = compose(result.pose, between(at, self.ekf.pose))
+                self.ekf.update_pose(now, result.covariance)
+                at = result.pose
             else:
                 self.matches_rejected += 1
-        if self.params.update_map:
-            self.grid.update(scan, self.ekf.pose, self.laser_mount)
+        if self.params.update_map and not turning:  # a smeared sweep would blur the map too
+            self.grid.update(scan, at, self.laser_mount)
         return result
+
+    def pose_at(self, t: float) -> Pose2:
+        """The fused pose at time ``t``, interpolated between recent SIPs (the newest if ``t`` is later)."""
+        h = self._history
+        if not h or t >= h[-1][0]:
+            return self.pose
+        if t <= h[0][0]:
+            return h[0][1]
+        for (t0, p0), (t1, p1) in zip(h, list(h)[1:]):
+            if t0 <= t <= t1:
+                f = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+                dyaw = (p1[2] - p0[2] + math.pi) % (2 * math.pi) - math.pi
+                return (p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]),
+                        (p0[2] + f * dyaw + math.pi) % (2 * math.pi) - math.pi)
+        return self.pose
 
     # ------------------------------------------------------------------ outputs
     @property

@@ -107,8 +107,9 @@ class Mission:
         assert p is not None
         self.mount: Pose2 = (p.laser_x_m, p.laser_y_m, p.laser_th_rad)
         self.grid = OccupancyGrid()
-        self.localiser = Localiser(self.grid, self.mount, LocaliserParams(update_map=False))
-        self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance)
+        self.localiser = Localiser(self.grid, self.mount, LocaliserParams())
+        self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance,
+                                      update_map=False)
         self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5)))
         self.memory: NodeMemory | None = None
         self.on_cycle = on_cycle

@@ -83,6 +83,9 @@ class StepParams:
 
     strategy: str = "idle"
     laser_mount: Pose2D = (0.0, 0.0, 0.0)
+    #: Fold the scan into the grid at ``pose`` first. Off when the caller maps each scan itself at the pose
+    #: of the moment it was taken (the mission's localiser), which a sweeping scanner needs.
+    update_map: bool = True
     goal_tolerance: float = 1.5
     direct_range: float = 5.0
     leg_reached_radius: float = 0.5
@@ -104,7 +107,8 @@ def step(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, goal
     goal_xy = np.asarray(goal, dtype=np.float64)
     if not np.array_equal(goal_xy, memory.goal):
         memory.set_goal(goal_xy)
-    grid.update(scan, pose, p.laser_mount)
+    if p.update_map:
+        grid.update(scan, pose, p.laser_mount)
     margin = p.planner.snap_radius + p.planner.robot_radius + p.planner.plan_resolution
     grid.ensure_contains(goal_xy[0] - margin, goal_xy[1] - margin, goal_xy[0] + margin, goal_xy[1] + margin)
     robot = np.array(pose[:2], dtype=np.float64)

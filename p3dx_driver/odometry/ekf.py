@@ -108,6 +108,39 @@ class PoseEkf:
         f.x = np.array([[float(nx)], [float(ny)], [float(nth)], [v], [w]])
         f.P = F @ f.P @ F.T + f.Q
 
+    def predict_odometry(self, delta: tuple[float, float, float], dt: float, gyro_rad_s: float | None = None) -> None:
+        """Propagate by one SIP's wheel-odometry increment (odometry as the motion model's input).
+
+        ``delta`` is the controller's pose change over the last ``dt`` s, in the robot frame at its start
+        (forward, left, turn). Composing it keeps the heading exactly on the odometry's integral between scan
+        matches, where a constant-velocity prediction lags every change of turn rate. A gyro rate, where the
+        robot has one, is blended into the turn by inverse variance before composing.
+        """
+        if dt <= 0:
+            return
+        n = self.noise
+        dx, dy, dth = delta
+        ds = math.hypot(dx, dy)
+        s_dx = n.odom_v_std * dt + n.odom_v_std_per_m_s * ds
+        s_dth = n.odom_w_std * dt + n.odom_w_std_per_m_s * ds + n.odom_w_std_per_rad_s * abs(dth)
+        if gyro_rad_s is not None:
+            s_g = n.gyro_std * dt
+            wo, wg = 1.0 / s_dth**2, 1.0 / s_g**2
+            dth = (wo * dth + wg * gyro_rad_s * dt) / (wo + wg)
+            s_dth = math.sqrt(1.0 / (wo + wg))
+        f = self._f
+        x, y, th = f.x[0, 0], f.x[1, 0], f.x[2, 0]
+        c, s = math.cos(th), math.sin(th)
+        F = np.eye(5)
+        F[0, 2], F[1, 2] = -s * dx - c * dy, c * dx - s * dy
+        F[3, 3] = F[4, 4] = 0.0  # the new velocities come from this increment alone
+        G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0], [1.0 / dt, 0.0, 0.0], [0.0, 0.0, 1.0 / dt]])
+        Q = G @ np.diag([s_dx**2, (0.1 * s_dx) ** 2, s_dth**2]) @ G.T
+        f.x = np.array([[x + c * dx - s * dy], [y + s * dx + c * dy], [(th + dth + math.pi) % (2 * math.pi) - math.pi],
+                        [math.copysign(ds, dx) / dt], [dth / dt]])
+        f.P = F @ f.P @ F.T + Q
+        self.t += dt
+
     # ------------------------------------------------------------------ measurements
     def update_odometry(self, v: float, w: float) -> None:
         """Wheel odometry: forward speed and yaw rate over the last SIP interval."""
