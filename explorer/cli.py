@@ -1,94 +1,175 @@
-"""``p3dx-explore``: drive the robot to a goal.
+"""``p3dx-explore``: reach a goal in an unknown building, mapping as it goes (GDAE).
 
-This release steers by wheel odometry alone, in open space: the occupancy-grid mapping, IDLE waypoint
-selection, the learned local policy and the safety supervisor join this command in later releases.
-It already runs the whole byte path (handshake, SIP-driven cycle, keep-alive, clean stop) against a
-real robot, MobileSim, or the in-process emulator.
+On the robot: ``p3dx-explore --port /dev/ttyUSB0 --laser rplidar:/dev/ttyUSB1 --goal 12 -3``.
+Dry run: ``p3dx-explore --emulator`` (an embedded world and goal), or with ``--world`` and ``--goal``.
+The goal is in metres in the frame of the robot's pose at start (x ahead, y to the left).
+Everything is logged to a ROS 2 bag and summarised in a run report.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import sys
+from datetime import datetime
+from pathlib import Path
 
 import typer
 
+from explorer.bag import BagLogger
+from explorer.mission import CycleInfo, Mission, MissionConfig
+from explorer.report import RunRecord, truth_in_map, write_report
 from p3dx_driver.cli_support import one_line_errors, setup_logging
+from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
+from p3dx_driver.lasers.open_laser import open_laser, parse_laser_spec
+from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
-from p3dx_driver.sim.kinematics import wrap_angle
 
 app = typer.Typer(add_completion=False, help=__doc__)
 
-#: The goal a newcomer's first ``p3dx-explore --emulator`` drives to, in metres from the start.
-DEFAULT_EMULATOR_GOAL = (2.0, 1.0)
-#: Proportional gain on the heading error (rad/s per rad), and the heading error above which the robot
-#: turns on the spot instead of driving an arc.
-HEADING_GAIN = 1.5
-TURN_IN_PLACE_RAD = math.radians(60)
-#: Give up after this much robot time, s.
-TIME_LIMIT_S = 600.0
-
-
-def steer_to(dx: float, dy: float, yaw: float, vmax: float, wmax: float) -> tuple[float, float]:
-    """(v, w) that turn toward a goal offset (dx, dy) in the odometry frame and slow down near it."""
-    distance = math.hypot(dx, dy)
-    error = float(wrap_angle(math.atan2(dy, dx) - yaw))
-    w = max(-wmax, min(wmax, HEADING_GAIN * error))
-    v = 0.0 if abs(error) > TURN_IN_PLACE_RAD else min(vmax, 0.6 * distance) * math.cos(error)
-    return v, w
+#: The laser a dry run emulates unless told otherwise.
+EMULATED_LASER = "rplidar"
+#: Range the emulated scanner's truth is cast to (m): an RPLIDAR A1's 12 m.
+EMULATED_RANGE_M = 12.0
 
 
 @app.command()
-def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y in metres, in the odometry frame at start."),
-            port: str | None = typer.Option(None, "--port", help="Serial device, tcp://HOST:PORT or lockstep://."),
-            emulator: bool = typer.Option(False, "--emulator", help="Dry run against the in-process emulator (lockstep)."),
-            vmax: float = typer.Option(0.5, "--vmax", min=0.05, max=1.2, help="Top speed, m/s."),
-            goal_tolerance: float = typer.Option(0.5, "--goal-tolerance", min=0.05, help="Arrival radius, m."),
+def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m) in the robot's frame at start."),
+            port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
+            laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, ..."),
+            emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
+            world: str = typer.Option("default", "--world", help="With --emulator: 'default', 'procedural:SEED' or a map_server .yaml."),
+            start: tuple[float, float, float] | None = typer.Option(None, "--start", help="With --emulator: start pose X Y THETA in the world."),
+            model: Path | None = typer.Option(None, "--model", help="ONNX policy (default: the shipped models/td3_actor.onnx)."),
+            strategy: str = typer.Option("idle", "--strategy", help="Waypoint selection: idle (GDAE) or nf (nearest frontier)."),
+            vmax: float = typer.Option(0.5, "--vmax", min=0.05, max=0.5, help="Top speed, m/s (the policy's range is 0..0.5)."),
+            goal_tolerance: float = typer.Option(0.5, "--goal-tolerance", min=0.1, help="Arrival radius, m."),
+            time_limit: float = typer.Option(1200.0, "--time-limit", min=1.0, help="Give up after this much robot time, s."),
+            bag: Path | None = typer.Option(None, "--bag", help="Bag directory (default: REPORT/bag)."),
+            bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
+            report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
             verbose: bool = typer.Option(False, "--verbose", "-v")) -> None:
-    """Reach GOAL and stop."""
+    """Reach GOAL, then stop, disable the motors, save the map and write the report."""
     setup_logging(verbose)
     with one_line_errors("p3dx-explore"):
         if emulator == (port is not None):
-            raise ConfigError("give exactly one of --port URL or --emulator")
-        if goal is None:
-            if not emulator:
-                raise ConfigError("--goal X Y is required on a real robot")
-            goal = DEFAULT_EMULATOR_GOAL
-        if not all(math.isfinite(g) for g in goal):
+            raise ConfigError("give exactly one of --port URL (with --laser) or --emulator")
+        if port is not None and laser is None:
+            raise ConfigError("--laser KIND:PORT is required on a real robot (e.g. rplidar:/dev/ttyUSB1)")
+        if strategy not in ("idle", "nf"):
+            raise ConfigError(f"--strategy must be idle or nf, not {strategy!r}")
+        if bag_format not in ("mcap", "ros1"):
+            raise ConfigError(f"--bag-format must be mcap or ros1, not {bag_format!r}")
+        if goal is not None and not all(math.isfinite(g) for g in goal):
             raise ConfigError(f"goal {goal} is not a pair of finite numbers")
-        with P3dxRobot.connect(port or "lockstep://", max_vel_m_s=vmax) as robot:
-            reached = _drive_to(robot, goal, vmax, goal_tolerance)
-        if not reached:
-            raise ConfigError(f"goal ({goal[0]:.2f}, {goal[1]:.2f}) not reached within {TIME_LIMIT_S:.0f} s")
+        from explorer.policy.onnx_policy import OnnxPolicy
+
+        policy = OnnxPolicy(model) if model is not None else OnnxPolicy()
+        run_dir = report or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        site = None
+        if emulator:
+            robot, scanner, site, goal = _emulated(world, start, goal, laser)
+        else:
+            assert port is not None and laser is not None and goal is not None or _missing_goal()
+            robot = P3dxRobot.connect(port, max_vel_m_s=vmax)
+            scanner = open_laser(laser)
+        assert goal is not None
+        with robot, scanner:
+            _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
+                 MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance, time_limit_s=time_limit))
 
 
-def _drive_to(robot: P3dxRobot, goal: tuple[float, float], vmax: float, tolerance: float) -> bool:
-    start = robot.read_state()
-    robot.enable_motors(True)
-    travelled = 0.0
-    last = start
-    wmax = min(robot.velocity_limits[1], 1.0)
+def _missing_goal() -> bool:
+    raise ConfigError("--goal X Y is required on a real robot")
+
+
+def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,
+              laser: str | None):  # type: ignore[no-untyped-def]
+    """A lockstep robot and scanner in an emulated world; the goal defaults to the embedded one."""
+    from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+    from p3dx_driver.emulator.site import Site
+    from p3dx_driver.sim.world_spec import default_goal, default_start, load_world
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    world = load_world(world_spec)
+    pose = start or default_start(world)
+    site = Site(world, EmulatorConfig(start_pose=pose))
+    if goal is None:
+        goal = between(pose, (*default_goal(world, pose), 0.0))[:2]
+    kind = (laser or EMULATED_LASER).split(":", 1)[0]
+    parse_laser_spec(f"{kind}:lockstep://")
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    scanner = open_laser(f"{kind}:lockstep://", clock=clock, range_source=site.laser_source(EMULATED_RANGE_M))
+    return robot, scanner, site, goal
+
+
+def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path: Path, bag_format: str,  # type: ignore[no-untyped-def]
+         config: MissionConfig) -> None:
     interactive = sys.stdout.isatty()
-    while last.stamp - start.stamp < TIME_LIMIT_S:
-        state = robot.read_state()
-        travelled += math.hypot(state.x - last.x, state.y - last.y)
-        last = state
-        dx, dy = goal[0] - (state.x - start.x), goal[1] - (state.y - start.y)
-        distance = math.hypot(dx, dy)
-        if distance <= tolerance:
-            robot.stop()
-            robot.enable_motors(False)
-            typer.echo(("\r" if interactive else "") + f"goal reached: {travelled:.2f} m travelled in {state.stamp - start.stamp:.1f} s" + " " * 20)
-            return True
-        robot.drive(*steer_to(dx, dy, state.yaw - start.yaw, vmax, wmax))
-        line = f"to goal {distance:6.2f} m | travelled {travelled:6.2f} m | {state.stamp - start.stamp:6.1f} s"
+    logger = BagLogger(bag_path, fmt=bag_format).open()  # type: ignore[arg-type]
+    start_truth = site.robot.true_pose if site is not None else None
+    truth_seen = 0
+
+    def on_cycle(c: CycleInfo) -> None:
+        nonlocal truth_seen
+        logger.sip(c.state)
+        if c.new_scan and c.scan is not None:
+            logger.scan(c.scan)
+        loc = mission.localiser
+        est = loc.estimate()
+        if est is not None:
+            logger.odometry(c.stamp, loc.odom_pose, velocity=(est.v, est.w), pose_covariance=est.pose_covariance,
+                            twist_covariance=est.twist_covariance)
+            logger.fused_pose(est)
+        logger.tf(c.stamp, loc.odom_pose, loc.map_to_odom)
+        logger.cmd_vel(c.stamp, c.command, c.policy_action)
+        d = mission.last_decision
+        logger.waypoint(c.stamp, None if d is None or d.waypoint is None else tuple(d.waypoint), robot_xy=c.pose[:2])
+        if c.safety is not None:
+            logger.safety(c.safety)
+        if int(c.stamp * 10) % int(config.map_period_s * 10) == 0 and mission.memory is not None:
+            logger.map(c.stamp, mission.grid)
+            m = mission.memory
+            logger.nodes(c.stamp, open_nodes=m.open, visited=m.visited, deleted=m.deleted, target=m.target)
+        if site is not None:
+            for sample in site.robot.ground_truth[truth_seen:]:
+                logger.ground_truth(sample)
+            truth_seen = len(site.robot.ground_truth)
+        line = (f"to goal {math.hypot(goal[0] - c.pose[0], goal[1] - c.pose[1]):6.2f} m | travelled {c.distance_m:6.2f} m"
+                f" | {c.elapsed_s:6.1f} s | waypoint "
+                + ("-" if d is None or d.waypoint is None else f"({d.waypoint[0]:.1f}, {d.waypoint[1]:.1f})"))
         if interactive:
-            typer.echo("\r" + line, nl=False)
-        elif robot.sips_received % 50 == 0:  # a log-friendly line every 5 s of robot time
+            typer.echo("\r" + line + "   ", nl=False)
+        elif int(c.stamp * 10) % 50 == 0:
             typer.echo(line)
-    robot.stop()
-    return False
+
+    mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle)
+    previous = signal.signal(signal.SIGINT, lambda *_: mission.request_stop())
+    try:
+        logger.static_tf(robot.clock.now(), mission.mount)
+        logger.goal(robot.clock.now(), goal)
+        result = mission.run()
+        robot.enable_motors(False)
+        logger.map(robot.clock.now(), mission.grid)
+        for event in (site.robot.collision_events if site is not None else ()):
+            logger.collision(event)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        logger.close()
+    truth = truth_in_map(site.robot.ground_truth, start_truth) if site is not None else None
+    collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in site.robot.collision_events] if site is not None else []
+    extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy}
+    if site is not None:
+        extra["emulator_collisions"] = site.robot.collisions
+    files = write_report(run_dir, RunRecord.from_mission(result, goal, memory=mission.memory, truth=truth,
+                                                         collision_points=collisions, extra=extra), grid=mission.grid)
+    typer.echo(("\n" if interactive else "") + files.text)
+    if not result.success:
+        raise SystemExit(2)
 
 
 def main() -> None:

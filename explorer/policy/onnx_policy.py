@@ -19,8 +19,8 @@ import numpy as np
 from explorer.policy import state as contract
 from p3dx_driver.errors import PolicyError
 
-#: Shipped model location, relative to the repository root.
-DEFAULT_MODEL = Path("models") / "td3_actor.onnx"
+#: The shipped model, in the checkout's top-level models/ (found from this file, whatever the working directory).
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "td3_actor.onnx"
 
 
 def _sha256(path: Path) -> str:

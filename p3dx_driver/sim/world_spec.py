@@ -50,3 +50,23 @@ def default_start(world: World) -> tuple[float, float, float]:
         raise ConfigError("the world has no free spot with room for the robot")
     iy, ix = cells[np.argmin(cells[:, 0] + cells[:, 1])]
     return m.origin[0] + (ix + 0.5) * m.resolution, m.origin[1] + (iy + 0.5) * m.resolution, 0.0
+
+
+def default_goal(world: World, start: tuple[float, float, float]) -> tuple[float, float]:
+    """A goal for a newcomer's first dry run: the free spot (0.5 m clearance) the start can reach that lies
+    farthest from it, as a point in the world frame. Deterministic for a world and start.
+
+    :raises ConfigError: if nothing is reachable.
+    """
+    from scipy import ndimage
+
+    m = world.static_map
+    free = world.traversable(START_CLEARANCE_M)
+    labels, _ = ndimage.label(free)
+    i0 = int((start[1] - m.origin[1]) / m.resolution)
+    j0 = int((start[0] - m.origin[0]) / m.resolution)
+    if not (0 <= i0 < free.shape[0] and 0 <= j0 < free.shape[1]) or labels[i0, j0] == 0:
+        raise ConfigError("the start pose has no free space around it to choose a goal in")
+    cells = np.argwhere(labels == labels[i0, j0])
+    far = cells[np.argmax(np.hypot(cells[:, 0] - i0, cells[:, 1] - j0))]
+    return m.origin[0] + (far[1] + 0.5) * m.resolution, m.origin[1] + (far[0] + 0.5) * m.resolution
