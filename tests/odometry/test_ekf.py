@@ -100,3 +100,34 @@ def test_odometry_rates_and_frames() -> None:
     a, b = (1.0, -2.0, 0.7), (0.3, 0.4, -1.2)
     assert np.allclose(compose(a, between(a, b)), b)
     assert np.allclose(compose(a, inverse(a)), (0, 0, 0), atol=1e-12)
+
+
+def test_odometry_increment_prediction_is_consistent_nees() -> None:
+    """The motion model the localiser uses: odometry increments composed, noise as documented, pose fixes."""
+    from p3dx_driver.odometry.frames import compose as comp
+
+    noise = EkfNoise()
+    rng = np.random.default_rng(7)
+    runs, steps = 40, 150
+    nees = np.zeros((runs, steps))
+    for run in range(runs):
+        f = PoseEkf(noise=EkfNoise(initial_xy_std=1e-6, initial_yaw_std=1e-6))
+        truth = (0.0, 0.0, 0.0)
+        for k in range(steps):
+            v, w = 0.4 + 0.1 * math.sin(0.05 * k + run), 0.6 * math.sin(0.03 * k + 2 * run)
+            true_inc = tuple(float(q) for q in integrate_pose(0.0, 0.0, 0.0, v, w, DT))
+            truth = comp(truth, true_inc)
+            ds = math.hypot(true_inc[0], true_inc[1])
+            s_dx = noise.odom_v_std * DT + noise.odom_v_std_per_m_s * ds
+            s_dth = noise.odom_w_std * DT + noise.odom_w_std_per_m_s * ds + noise.odom_w_std_per_rad_s * abs(true_inc[2])
+            measured = (true_inc[0] + rng.normal(0, s_dx), true_inc[1] + rng.normal(0, 0.1 * s_dx),
+                        true_inc[2] + rng.normal(0, s_dth))
+            f.predict_odometry(measured, DT)
+            if k % 10 == 9:
+                fix = np.array(truth) + rng.normal(0, [0.05, 0.05, 0.02])
+                f.update_pose(tuple(fix), np.diag([0.05**2, 0.05**2, 0.02**2]))
+            err = f.state[:3] - np.array(truth)
+            err[2] = (err[2] + math.pi) % (2 * math.pi) - math.pi
+            nees[run, k] = err @ np.linalg.solve(f.covariance[:3, :3], err)
+    mean = nees[:, 20:].mean()
+    assert 2.0 < mean < 4.2, mean
