@@ -28,6 +28,31 @@ from p3dx_driver.robot import P3dxRobot
 
 app = typer.Typer(add_completion=False, help=__doc__)
 
+
+def _load_config(ctx: typer.Context, path: Path | None) -> Path | None:
+    """``--config FILE``: a TOML file whose keys are option names (``goal = [12, -3]``, ``goal_tolerance = 0.5``).
+
+    Its values become the options' defaults, so anything given on the command line still wins.
+    """
+    if path is None:
+        return None
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+    try:
+        values = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise typer.BadParameter(f"cannot read {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise typer.BadParameter(f"{path} is not valid TOML: {exc}") from None
+    known = {p.name for p in ctx.command.params}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise typer.BadParameter(f"{path}: unknown option(s) {', '.join(unknown)}")
+    ctx.default_map = {**(ctx.default_map or {}), **values}
+    return path
+
 #: The laser a dry run emulates unless told otherwise.
 EMULATED_LASER = "rplidar"
 #: Range the emulated scanner's truth is cast to (m): an RPLIDAR A1's 12 m.
@@ -49,7 +74,9 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             bag: Path | None = typer.Option(None, "--bag", help="Bag directory (default: REPORT/bag)."),
             bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
             report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
-            verbose: bool = typer.Option(False, "--verbose", "-v")) -> None:
+            verbose: bool = typer.Option(False, "--verbose", "-v"),
+            config: Path | None = typer.Option(None, "--config", is_eager=True, callback=_load_config,
+                                               help="TOML file of option defaults (keys as the options, with underscores).")) -> None:
     """Reach GOAL, then stop, disable the motors, save the map and write the report."""
     setup_logging(verbose)
     with one_line_errors("p3dx-explore"):
@@ -68,21 +95,20 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         policy = OnnxPolicy(model) if model is not None else OnnxPolicy()
         run_dir = report or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir.mkdir(parents=True, exist_ok=True)
-        site = None
         if emulator:
             robot, scanner, site, goal = _emulated(world, start, goal, laser)
         else:
-            assert port is not None and laser is not None and goal is not None or _missing_goal()
-            robot = P3dxRobot.connect(port, max_vel_m_s=vmax)
-            scanner = open_laser(laser)
-        assert goal is not None
-        with robot, scanner:
-            _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
-                 MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance, time_limit_s=time_limit))
-
-
-def _missing_goal() -> bool:
-    raise ConfigError("--goal X Y is required on a real robot")
+            if goal is None:
+                raise ConfigError("--goal X Y is required on a real robot")
+            assert port is not None and laser is not None
+            site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax)
+        with robot:  # from here on, every way out stops the robot, disables the motors and closes
+            if not emulator:
+                scanner = open_laser(laser)  # type: ignore[arg-type]
+            with scanner:
+                _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
+                     MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
+                                   time_limit_s=time_limit))
 
 
 def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,

@@ -63,3 +63,40 @@ def test_bad_input_is_one_line(tmp_path: Path, args: list[str], needle: str) -> 
     proc = subprocess.run([*CLI, *args, "--report", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert needle in proc.stderr.strip().splitlines()[-1]
+
+
+def test_scanner_that_never_answers_fails_clearly_and_leaves_the_robot_stopped(tmp_path: Path) -> None:
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        t0 = time.monotonic()
+        proc = subprocess.run([*CLI, "--port", "lockstep://", "--laser", f"rplidar:{os.ttyname(slave)}", "--goal", "1", "0",
+                               "--report", str(tmp_path)], capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr
+        assert "RPLIDAR" in proc.stderr.strip().splitlines()[-1]
+        assert time.monotonic() - t0 < 15
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_goal_in_a_closed_room_ends_unreachable(tmp_path: Path) -> None:
+    """The robot explores what it can reach, then says the goal is unreachable, instead of looping forever."""
+    import numpy as np
+
+    from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap, save_map
+
+    grid = np.full((80, 120), FREE, dtype=np.int8)  # 6 m x 4 m
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, [0, -1]] = OCCUPIED
+    grid[:, 80] = OCCUPIED  # a wall with no door: the right third is sealed off
+    yaml_path, _ = save_map(tmp_path / "sealed", OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
+    config = tmp_path / "run.toml"
+    config.write_text(f'world = "{yaml_path}"\nstart = [1.0, 2.0, 0.0]\ngoal = [4.5, 0.0]\ntime_limit = 600\n')
+    proc = subprocess.run([*CLI, "--emulator", "--config", str(config), "--report", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["outcome"] == "unreachable" and summary["collisions"] == 0
