@@ -67,12 +67,12 @@ train_app = typer.Typer(add_completion=False, help="Train the TD3 local policy f
 
 @train_app.command()
 def train_cmd(
-    seed: int = typer.Option(1, help="Run seed (numpy, torch, worlds). The shipped model's seed is in its card."),
+    seed: int = typer.Option(3, help="Run seed (numpy, torch, worlds); 3 is the shipped model's (see its card)."),
     env_steps: int = typer.Option(5_000_000, help="Environment steps to train for."),
     minutes: float = typer.Option(40.0, help="Wall-time safety limit in minutes."),
     n_envs: int = typer.Option(128, help="Environments per batch."),
     updates_per_step: int = typer.Option(4, help="Gradient steps per batched simulator step."),
-    stop_at_target: bool = typer.Option(False, help="Stop at the first validation with >= 95 % success and <= 2 % collisions."),
+    stop_at_target: bool = typer.Option(True, help="Stop at the first validation with >= 95 % success and <= 2 % collisions."),
     out_dir: Path = typer.Option(Path("runs"), help="Run directory root (checkpoints, curves)."),
     export: bool = typer.Option(True, help="Export the best checkpoint to models/ and evaluate it."),
     models_dir: Path = typer.Option(MODELS_DIR, help="Where --export writes td3_actor.onnx/.json."),
