@@ -13,6 +13,7 @@ import statistics
 import time
 
 import numpy as np
+from scipy import ndimage
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.odometry_trial import REALISTIC_ODOMETRY_ERROR, run_trial
@@ -27,19 +28,27 @@ RUNS = ((11, 60.0), (12, 80.0), (13, 100.0))  # (world seed, distance m)
 
 
 def start_in(world: World) -> tuple[float, float, float]:
+    """A start in the largest free region, so the route can cover the whole world."""
     m = world.static_map
-    cells = np.argwhere(world.traversable(0.5))
+    labels, n = ndimage.label(world.traversable(0.5))
+    biggest = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+    cells = np.argwhere(labels == biggest)
     iy, ix = cells[len(cells) // 2]
     return m.origin[0] + (ix + 0.5) * m.resolution, m.origin[1] + (iy + 0.5) * m.resolution, 0.0
 
 
-def ekf_update_us(n: int = 5000) -> float:
+def ekf_update_us(n: int = 5000) -> tuple[float, float]:
+    """(odometry prediction, scan-match pose update) in µs: what the localiser runs per SIP and per scan."""
     f = PoseEkf()
     t0 = time.perf_counter()
-    for k in range(1, n + 1):
-        f.predict(k * 0.1)
-        f.update_odometry(0.3, 0.1)
-    return (time.perf_counter() - t0) / n * 1e6
+    for _ in range(n):
+        f.predict_odometry((0.03, 0.0, 0.01), 0.1, 0.1)
+    t1 = time.perf_counter()
+    cov = np.diag([1e-4, 1e-4, 1e-5])
+    for _ in range(n):
+        f.update_pose(f.pose, cov)
+    t2 = time.perf_counter()
+    return (t1 - t0) / n * 1e6, (t2 - t1) / n * 1e6
 
 
 def scan_match_ms(world: World, n: int = 30) -> tuple[float, float]:
@@ -73,6 +82,7 @@ def main() -> None:
                        "fused_ate_pct_of_distance": round(r.fused_ate_pct, 3), "raw_ate_pct_of_distance": round(r.raw_ate_pct, 3),
                        "fused_final_error_m": round(r.fused_final_error_m, 3), "raw_final_error_m": round(r.raw_final_error_m, 3),
                        "matches_rejected": r.matches_rejected})
+    ekf_us = ekf_update_us()
     match_ms, field_ms = scan_match_ms(generate_world(11, size_m=(16.0, 12.0)))
     err = REALISTIC_ODOMETRY_ERROR
     print(json.dumps({
@@ -80,7 +90,8 @@ def main() -> None:
         "runs": trials,
         "fused_ate_pct_of_distance_max": max(t["fused_ate_pct_of_distance"] for t in trials),
         "raw_ate_pct_of_distance_max": max(t["raw_ate_pct_of_distance"] for t in trials),
-        "ekf_predict_plus_update_us": round(ekf_update_us(), 1),
+        "ekf_odometry_prediction_us": round(ekf_us[0], 1),
+        "ekf_scan_match_update_us": round(ekf_us[1], 1),
         "scan_match_720_beams_ms": round(match_ms, 3),
         "distance_field_build_ms_per_refresh": round(field_ms, 3),
         "machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
