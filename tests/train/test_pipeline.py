@@ -68,3 +68,23 @@ def test_smoke_train_export_evaluate(tmp_path: Path) -> None:
     atlas = Atlas([procedural_world(configs.EVAL_SEED_BASE, sim)], sim, seed=0)
     res = run_episodes(policy, atlas, sim, 8, seed=0)
     assert res.episodes == 8 and res.success + res.collision + res.timeout == 8
+
+
+def test_training_is_deterministic_for_a_seed(tmp_path: Path) -> None:
+    sim = configs.SimConfig(n_envs=16, world_size_m=(5.0, 6.0, 5.0, 6.0), pairs_per_world=32, max_steps=60)
+    cfg = configs.TrainConfig(
+        seed=5,
+        total_env_steps=16 * 60,
+        learning_starts=16 * 20,
+        updates_per_step=1,
+        n_train_worlds=1,
+        n_val_worlds=1,
+        val_episodes=4,
+        sim=sim,
+        td3=configs.TD3Config(hidden=(16, 16), batch_size=32, buffer_size=5_000),
+    )
+    a = train(cfg, tmp_path / "a", progress=False)
+    b = train(cfg, tmp_path / "b", progress=False)
+    wa = torch.load(a.run_dir / "last.pt", weights_only=False)["agent"]["actor"]
+    wb = torch.load(b.run_dir / "last.pt", weights_only=False)["agent"]["actor"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
