@@ -109,9 +109,15 @@ def train_cmd(
             models_dir,
             training=meta["config"],
             seed=seed,
+            checkpoint="best validation checkpoint of the run (score = success - 2 x collision)",
             checkpoint_env_steps=meta.get("env_steps"),
             checkpoint_wall_s=meta.get("wall_s"),
-            time_to_target_s=result.time_to_target_s,
+            run={
+                "wall_s": round(result.wall_s, 1),
+                "env_steps": result.env_steps,
+                "updates": result.updates,
+                "time_to_target_s": result.time_to_target_s,
+            },
             validation=meta.get("validation"),
         )
         typer.echo(f"exported {models_dir / card['model_file']} (parity {card['parity_max_abs_diff']:.2g})")
