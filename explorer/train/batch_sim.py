@@ -460,19 +460,42 @@ def _min_ray_discs(
 ) -> None:
     """Lower ``ranges`` (N, B) in place to where each beam meets one of its env's discs (N, P, 2) first.
 
-    Only (env, person) pairs that are on and within reach are computed, one person slot at a time; a beam
-    starting inside a disc reads 0.
+    ``beams`` must be evenly spaced and increasing. Only (env, person) pairs that are on and within reach are
+    computed, one person slot at a time, and for each only the window of beams inside the disc's angular
+    extent; a beam starting inside a disc reads 0.
     """
+    n_beams = beams.size
+    step = (beams[-1] - beams[0]) / max(n_beams - 1, 1)
     rel = centres - laser[:, None, :2]  # (N, P, 2)
     dist = np.hypot(rel[..., 0], rel[..., 1])
     live = on & (dist < max_range + radius)
     for p in np.flatnonzero(live.any(axis=0)):
         env = np.flatnonzero(live[:, p])
-        theta = laser[env, 2:3] + beams[None, :]  # (M, B)
+        d = dist[env, p]
+        # bearing of the disc centre from the first beam, wrapped around the fan's centre
+        centre = 0.5 * (beams[0] + beams[-1])
+        bearing = np.arctan2(rel[env, p, 1], rel[env, p, 0]) - laser[env, 2] - centre
+        phi = np.mod(bearing + np.pi, 2 * np.pi) - np.pi + (centre - beams[0])
+        half = np.arcsin(np.minimum(radius / np.maximum(d, 1e-9), 1.0))
+        lo = np.clip(np.ceil((phi - half) / step - 1e-9), 0, n_beams - 1).astype(np.int64)
+        hi = np.clip(np.floor((phi + half) / step + 1e-9), -1, n_beams - 1).astype(np.int64)
+        hi = np.where(phi + half < 0, -1, hi)  # wholly to the right of the fan
+        lo = np.where(phi - half > beams[-1] - beams[0], n_beams, lo)  # wholly to the left
+        inside = d <= radius  # the laser is inside the disc: every beam reads 0
+        lo, hi = np.where(inside, 0, lo), np.where(inside, n_beams - 1, hi)
+        width = int((hi - lo).max()) + 1
+        if width <= 0:
+            continue
+        keep = hi >= lo
+        env, lo, hi, d = env[keep], lo[keep], hi[keep], d[keep]
+        idx = np.minimum(lo[:, None] + np.arange(width)[None, :], hi[:, None])  # repeats the last beam: same value
+        theta = laser[env, 2:3] + beams[idx]
         mx, my = rel[env, p, 0:1], rel[env, p, 1:2]
         b = mx * np.cos(theta) + my * np.sin(theta)  # projection of the centre on the beam
-        c = dist[env, p, None] ** 2 - radius**2
+        c = d[:, None] ** 2 - radius**2
         disc = b * b - c
-        t = np.where(c <= 0, 0.0, b - np.sqrt(np.maximum(disc, 0.0)))
-        hit = (disc >= 0) & (t >= 0) & (b + np.sqrt(np.maximum(disc, 0.0)) >= 0) & (t <= max_range)
-        ranges[env] = np.minimum(ranges[env], np.where(hit, t, np.inf).astype(np.float32))
+        root = np.sqrt(np.maximum(disc, 0.0))
+        t = np.where(c <= 0, 0.0, b - root)
+        hit = (disc >= 0) & (t >= 0) & (b + root >= 0) & (t <= max_range)
+        rows = env[:, None]
+        ranges[rows, idx] = np.minimum(ranges[rows, idx], np.where(hit, t, np.inf).astype(np.float32))

@@ -198,3 +198,39 @@ def test_cave_worlds_are_one_region_with_pairs() -> None:
         assert n == 1
     names = [s.name for s in training_specs([10, 11, 12, 13], cfg)]
     assert names == ["proc:10", "proc:11", "proc:12", "cave:13"]
+
+
+def _ray_discs_brute(ranges, laser, beams, centres, radius, on, max_range):
+    out = ranges.copy()
+    for i in range(len(laser)):
+        for p in range(centres.shape[1]):
+            if not on[i, p]:
+                continue
+            for j, a in enumerate(beams):
+                u = np.array([np.cos(laser[i, 2] + a), np.sin(laser[i, 2] + a)])
+                m = centres[i, p] - laser[i, :2]
+                b, c = m @ u, m @ m - radius**2
+                if c <= 0:
+                    out[i, j] = 0.0
+                elif b * b - c >= 0 and b - np.sqrt(b * b - c) >= 0 and b - np.sqrt(b * b - c) <= max_range:
+                    out[i, j] = min(out[i, j], b - np.sqrt(b * b - c))
+    return out
+
+
+def test_windowed_ray_disc_matches_brute_force() -> None:
+    from explorer.train.batch_sim import _min_ray_discs
+
+    rng = np.random.default_rng(4)
+    beams = np.radians(np.arange(-90, 91, 1.0))
+    n, p = 40, 3
+    laser = np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    centres = laser[:, None, :2] + rng.uniform(-4, 4, (n, p, 2))
+    centres[0, 0] = laser[0, :2] + 0.1  # the laser inside a disc
+    on = rng.random((n, p)) < 0.8
+    base = rng.uniform(0.5, 7.0, (n, beams.size)).astype(np.float32)
+    base[rng.random(base.shape) < 0.3] = np.inf
+    got = base.copy()
+    _min_ray_discs(got, laser, beams, centres, 0.25, on, 7.0)
+    want = _ray_discs_brute(base, laser, beams, centres, 0.25, on, 7.0)
+    np.testing.assert_allclose(got, want.astype(np.float32), rtol=1e-5, atol=1e-5)
+    assert (got < base).any()
