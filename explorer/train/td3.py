@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -258,8 +259,6 @@ def _torch_policy(actor: Actor):
 
 def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
     """Train from scratch; writes config.json, curves.csv/png, best.pt and last.pt into the run directory."""
-    from tqdm import tqdm
-
     t_start = time.monotonic()
     torch.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng([cfg.seed, 7])
@@ -284,7 +283,7 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = 
     last_eval = time.monotonic()
     env_steps = 0
     obs = sim.reset()
-    bar = tqdm(total=cfg.total_env_steps, unit="step", unit_scale=True, disable=not progress, smoothing=0.05, mininterval=10.0)
+    bar = _progress_bar(cfg.total_env_steps, progress)
 
     def validate() -> EvalResult:
         agent.actor.eval()
@@ -376,6 +375,42 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = 
     }
     (run / "summary.json").write_text(json.dumps(summary, indent=2))
     return TrainResult(run, run / "best.pt", best_val, time_to_target, wall, env_steps, agent.updates)
+
+
+class _PlainBar:
+    """Stand-in for tqdm when it is not installed: a line to stderr every 10 s."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.n, self.total, self.enabled = 0, total, enabled
+        self.postfix: dict[str, Any] = {}
+        self._last = self._t0 = time.monotonic()
+
+    def update(self, k: int) -> None:
+        self.n += k
+        now = time.monotonic()
+        if self.enabled and now - self._last >= 10.0:
+            self._last = now
+            extra = " ".join(f"{k}={v}" for k, v in self.postfix.items())
+            print(f"{self.n}/{self.total} steps, {self.n / (now - self._t0):.0f} step/s {extra}", file=sys.stderr)
+
+    def set_postfix(self, **kw: Any) -> None:
+        self.postfix = kw
+
+    def write(self, line: str) -> None:
+        if self.enabled:
+            print(line, file=sys.stderr)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, enabled: bool) -> Any:
+    """tqdm (the ``train`` dependency) when installed, else :class:`_PlainBar`."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _PlainBar(total, enabled)
+    return tqdm(total=total, unit="step", unit_scale=True, disable=not enabled, smoothing=0.05, mininterval=10.0)
 
 
 def _write_curves(run: Path, rows: list[dict[str, Any]]) -> None:
