@@ -58,7 +58,7 @@ class SimConfig:
     planner's look-ahead hands them over; start and waypoint also share a traversable component."""
     n_people_max: int = 4
     """Walking people (0.25 m discs) per world: 0..n_people_max, 0.4-1.2 m/s out-and-back; they pause rather
-    than walk into the robot, so a contact is always the robot's move."""
+    than come within 0.3 m of the robot (batch_sim.PERSON_YIELD_GAP_M), so a contact is the robot's move."""
     world_size_m: tuple[float, float, float, float] = (6.0, 12.0, 5.0, 10.0)
     """Procedural world interiors: width in [w0, w1] m, height in [h0, h1] m (generate_world's size_m)."""
     clutter: tuple[int, int] = (4, 14)
@@ -88,8 +88,9 @@ class RewardConfig:
     obstacle_weight: float = 0.5
     """Weight of the r3 obstacle term."""
     progress_weight: float = 5.0
-    """Shaping: ``progress_weight * (d_prev - d_now)`` per step, metres of approach to the waypoint (a
-    potential difference, so it cannot change which policy is optimal beyond discounting)."""
+    """Shaping: ``progress_weight * (d_prev - d_now)`` per step, metres of approach to the waypoint. It is a
+    potential difference (undiscounted), so over an episode it sums to the net approach and mostly speeds up
+    credit assignment rather than changing what is optimal."""
 
 
 @dataclass(frozen=True)
