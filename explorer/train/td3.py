@@ -346,9 +346,11 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, progress: bool = 
             }
             curves.append(row)
             _write_curves(run, curves)
-            bar.write(
-                f"[{row['wall_s']:7.1f} s] steps {env_steps} updates {agent.updates}: validation {res.line()}"
-            )
+            line = f"[{row['wall_s']:7.1f} s] steps {env_steps} updates {agent.updates}: validation {res.line()}"
+            if progress:
+                bar.write(line, file=sys.stderr)
+            else:
+                log.info(line)
             score = res.success_rate - 2 * res.collision_rate
             meta = {"config": configs.to_dict(cfg), "env_steps": env_steps, "wall_s": row["wall_s"]}
             if score > best_score:
@@ -396,7 +398,7 @@ class _PlainBar:
     def set_postfix(self, **kw: Any) -> None:
         self.postfix = kw
 
-    def write(self, line: str) -> None:
+    def write(self, line: str, file: Any = None) -> None:
         if self.enabled:
             print(line, file=sys.stderr)
 
