@@ -22,7 +22,7 @@ from explorer.report import RunRecord, truth_in_map, write_report
 from p3dx_driver.cli_support import one_line_errors, setup_logging
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
-from p3dx_driver.lasers.open_laser import open_laser, parse_laser_spec
+from p3dx_driver.lasers.open_laser import connect_laser, open_laser, parse_laser_spec
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 
@@ -64,6 +64,9 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
             laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, ..."),
             emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
+            realtime: bool = typer.Option(False, "--realtime", help="With --emulator: serve robot and scanner on ptys in real time, as a robot would be."),
+            laser_noise: float = typer.Option(0.0, "--laser-noise", min=0.0, help="With --emulator: scanner range noise, standard deviation (m)."),
+            laser_dropout: float = typer.Option(0.0, "--laser-dropout", min=0.0, max=1.0, help="With --emulator: share of beams that return nothing."),
             world: str = typer.Option("default", "--world", help="With --emulator: 'default', 'procedural:SEED' or a map_server .yaml."),
             start: tuple[float, float, float] | None = typer.Option(None, "--start", help="With --emulator: start pose X Y THETA in the world."),
             model: Path | None = typer.Option(None, "--model", help="ONNX policy (default: the shipped models/td3_actor.onnx)."),
@@ -95,8 +98,11 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         policy = OnnxPolicy(model) if model is not None else OnnxPolicy()
         run_dir = report or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir.mkdir(parents=True, exist_ok=True)
+        if realtime and not emulator:
+            raise ConfigError("--realtime only applies to --emulator")
+        servers: list = []
         if emulator:
-            robot, scanner, site, goal = _emulated(world, start, goal, laser)
+            robot, scanner, site, goal, servers = _emulated(world, start, goal, laser, realtime, laser_noise, laser_dropout)
         else:
             if goal is None:
                 raise ConfigError("--goal X Y is required on a real robot")
@@ -105,16 +111,25 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         with robot:  # from here on, every way out stops the robot, disables the motors and closes
             if not emulator:
                 scanner = open_laser(laser)  # type: ignore[arg-type]
-            with scanner:
-                _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
-                     MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
-                                   time_limit_s=time_limit))
+            try:
+                with scanner:
+                    _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
+                         MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
+                                       time_limit_s=time_limit))
+            finally:
+                for server in servers:
+                    server.stop()
 
 
 def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,
-              laser: str | None):  # type: ignore[no-untyped-def]
-    """A lockstep robot and scanner in an emulated world; the goal defaults to the embedded one."""
+              laser: str | None, realtime: bool, noise: float, dropout: float):  # type: ignore[no-untyped-def]
+    """The emulated robot and scanner in a world, in lockstep or served on ptys in real time; the goal
+    defaults to the embedded one."""
+    import threading
+
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+    from p3dx_driver.emulator.cli import laser_device
+    from p3dx_driver.emulator.server import PtyServer
     from p3dx_driver.emulator.site import Site
     from p3dx_driver.sim.world_spec import default_goal, default_start, load_world
     from p3dx_driver.transport.lockstep import LockstepLink
@@ -126,11 +141,26 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
         goal = between(pose, (*default_goal(world, pose), 0.0))[:2]
     kind = (laser or EMULATED_LASER).split(":", 1)[0]
     parse_laser_spec(f"{kind}:lockstep://")
+    if realtime:  # the very path a robot takes: ptys, pyserial, real clock
+        lock = threading.Lock()
+        servers = [PtyServer(site.robot, lock=lock),
+                   PtyServer(laser_device(kind, site, noise, dropout, 0), lock=lock)]
+        for server in servers:
+            server.start()
+        try:
+            robot = P3dxRobot.connect(servers[0].port)
+            scanner = open_laser(f"{kind}:{servers[1].port}")
+        except BaseException:
+            for server in servers:
+                server.stop()
+            raise
+        return robot, scanner, site, goal, servers
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
-    scanner = open_laser(f"{kind}:lockstep://", clock=clock, range_source=site.laser_source(EMULATED_RANGE_M))
-    return robot, scanner, site, goal
+    device = laser_device(kind, site, noise, dropout, 0)
+    scanner = connect_laser(kind, LockstepLink(device, clock, baud=device.baud, url=f"{kind}+lockstep://"))
+    return robot, scanner, site, goal, []
 
 
 def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path: Path, bag_format: str,  # type: ignore[no-untyped-def]

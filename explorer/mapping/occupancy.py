@@ -61,6 +61,9 @@ class MapperParams:
         (G/env: inf or > 10 m becomes 10 m); the scanner's own ``range_max`` also applies.
     :ivar free_space_clearing_range: how far a no-return beam clears free space (m). Ours: half of the
         10 m cap, because a missing echo is weak evidence (glass, black cloth, sunlight).
+    :ivar min_no_return_run: a no-return beam clears free space only inside a run of at least this many
+        consecutive no-return beams. Ours: an isolated no-return between returns is a dropout (glass, a dark
+        surface, a missed echo), and letting it clear 5 m would punch holes through walls the planner then uses.
     :ivar robot_radius: the disc cleared under the robot at every update (m). P3-DX footprint radius
         250 mm (AriaCoda ``params/p3dx-sh.p``).
     """
@@ -75,6 +78,7 @@ class MapperParams:
     free_probability: float = 0.45
     max_range: float = 10.0
     free_space_clearing_range: float = 5.0
+    min_no_return_run: int = 3
     robot_radius: float = 0.25
 
     def __post_init__(self) -> None:
@@ -243,6 +247,7 @@ class OccupancyGrid:
             usable = ranges >= scan.range_min  # False for NaN and -inf
             hit = usable & (ranges <= min(scan.range_max, p.max_range))
             no_return = usable & ~hit  # +inf, or finite beyond what we trust
+        no_return &= _in_runs(no_return, p.min_no_return_run)
         length = np.where(hit, ranges, np.where(no_return, p.free_space_clearing_range, 0.0))
         reach = float(length.max(initial=0.0)) + p.resolution
         self.ensure_contains(min(sx - reach, x - p.robot_radius), min(sy - reach, y - p.robot_radius),
@@ -358,3 +363,16 @@ class OccupancyGrid:
         grid.log_odds[y0:y0 + h, x0:x0 + w] = lo
         grid.mark_dirty((y0, y0 + h, x0, x0 + w))
         return grid
+
+
+def _in_runs(mask: np.ndarray, n: int) -> np.ndarray:
+    """True where ``mask`` is part of a run of at least ``n`` consecutive True values (in beam order)."""
+    if n <= 1 or mask.size < n:
+        return mask.copy() if n <= 1 else np.zeros_like(mask)
+    full = np.ones(mask.size - n + 1, dtype=bool)
+    for k in range(n):
+        full &= mask[k : mask.size - n + 1 + k]
+    out = np.zeros_like(mask)
+    for k in range(n):
+        out[k : mask.size - n + 1 + k] |= full
+    return out

@@ -23,7 +23,7 @@ from p3dx_driver.sim.world_spec import default_start, load_world
 app = typer.Typer(add_completion=False, help=__doc__)
 
 
-def _laser_device(kind: str, site: Site, noise: float, dropout: float, seed: int) -> RplidarDevice | HokuyoDevice:
+def laser_device(kind: str, site: Site, noise: float, dropout: float, seed: int) -> RplidarDevice | HokuyoDevice:
     """An emulated scanner of the kind a laser spec names (``rplidar-a2``, ``hokuyo``, ...), on the site's robot."""
     name, model, _, _, baud = parse_laser_spec(f"{kind}:emulated")
     if name == "rplidar":
@@ -67,7 +67,7 @@ def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="
         servers: list[PtyServer | TcpServer] = [
             PtyServer(site.robot, link, lock=lock) if use_pty else TcpServer(site.robot, port=tcp or 0, lock=lock)]
         if laser is not None:
-            servers.append(PtyServer(_laser_device(laser, site, laser_noise, laser_dropout, seed), laser_link, lock=lock))
+            servers.append(PtyServer(laser_device(laser, site, laser_noise, laser_dropout, seed), laser_link, lock=lock))
         stop = threading.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

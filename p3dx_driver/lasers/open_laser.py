@@ -79,11 +79,17 @@ def open_laser(spec: str, *, clock: Clock | None = None, range_source: RangeSour
         if isinstance(clock, FakeClock):
             raise ConfigError(f"a fake clock needs a lockstep:// port, not {port!r}")
         link = open_link(port, baud=baud)
-    client: LaserClient
-    if kind == "rplidar":
-        client = RplidarClient(link, model=model, express=express)
-    else:
-        client = HokuyoClient(link, model=model)
+    return connect_laser(spec, link, connect=connect)
+
+
+def connect_laser(spec: str, link: Link, *, connect: bool = True) -> LaserClient:
+    """The client a spec names (``rplidar-a2``, ``hokuyo``, ... ; the port part is ignored) on an open link.
+
+    :raises ConfigError: a bad spec. :raises LaserError: the link does not answer as that scanner.
+    """
+    kind, model, express, _, _ = parse_laser_spec(spec if ":" in spec else f"{spec}:link")
+    client: LaserClient = RplidarClient(link, model=model, express=express) if kind == "rplidar" \
+        else HokuyoClient(link, model=model)
     if connect:
         try:
             client.connect()
