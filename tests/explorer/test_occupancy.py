@@ -37,10 +37,16 @@ def test_pose_and_laser_mount_place_the_hit():
 def test_no_return_clears_to_the_clearing_range_and_marks_nothing():
     params = MapperParams(free_space_clearing_range=2.0)
     grid = OccupancyGrid(params)
-    grid.update(_scan([0.0], [np.inf]), (0.0, 0.0, 0.0))
+    grid.update(_scan([-0.001, 0.0, 0.001], [np.inf] * 3), (0.0, 0.0, 0.0))  # a run of no-returns: open space
     assert grid.states_at(np.array([1.9, 0.025])) == FREE
     assert grid.states_at(np.array([2.3, 0.025])) == UNKNOWN
     assert not grid.occupied_mask().any()
+
+
+def test_an_isolated_no_return_between_returns_is_a_dropout_and_clears_nothing():
+    grid = OccupancyGrid(MapperParams(free_space_clearing_range=4.0))
+    grid.update(_scan([-0.02, 0.0, 0.02], [1.0, np.inf, 1.0]), (0.0, 0.0, 0.0))
+    assert grid.states_at(np.array([3.0, 0.0])) == UNKNOWN  # not punched through the wall at 1 m
 
 
 def test_nan_and_too_close_readings_change_nothing_but_the_footprint():
