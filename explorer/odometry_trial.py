@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyastar2d
+from scipy import ndimage
 
 from explorer.localisation import Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
@@ -64,12 +65,16 @@ def _route(world: World, start_xy: tuple[float, float], n_goals: int, rng: np.ra
     weights = np.where(coarse, 1.0, np.inf).astype(np.float32)
     to_cell = lambda xy: (int((xy[1] - m.origin[1]) / (m.resolution * k)), int((xy[0] - m.origin[0]) / (m.resolution * k)))
     to_xy = lambda ij: (m.origin[0] + (ij[1] + 0.5) * m.resolution * k, m.origin[1] + (ij[0] + 0.5) * m.resolution * k)
-    cells = np.argwhere(coarse)
+    labels, _ = ndimage.label(coarse)
     here = to_cell(start_xy)
     if not (0 <= here[0] < h and 0 <= here[1] < w) or not coarse[here]:
-        here = tuple(cells[np.argmin(np.hypot(*(cells - np.array(here)).T))])
+        free_cells = np.argwhere(coarse)
+        here = tuple(free_cells[np.argmin(np.hypot(*(free_cells - np.array(here)).T))])
+    cells = np.argwhere(labels == labels[here])  # goals only where the start can reach
+    if len(cells) < 50:
+        raise ValueError("the start pose's free region is too small for a route")
     route: list[tuple[float, float]] = []
-    for _ in range(20 * n_goals):  # bounded: goals outside the start's component have no path
+    for _ in range(20 * n_goals):
         if n_goals == 0:
             break
         goal = tuple(cells[rng.integers(len(cells))])
@@ -78,8 +83,6 @@ def _route(world: World, start_xy: tuple[float, float], n_goals: int, rng: np.ra
             continue
         route += [to_xy(p) for p in path[::3]]
         here, n_goals = goal, n_goals - 1
-    if not route:
-        raise ValueError("no route: the start has no reachable neighbourhood")
     return route
 
 

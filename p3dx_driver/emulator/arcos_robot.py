@@ -161,8 +161,11 @@ class _Odometry:
     th: float = 0.0
     left_travel_m: float = 0.0
     right_travel_m: float = 0.0
+    #: Wheel speeds as the SIP reports them: travel over the last SIP cycle divided by its length.
     left_speed: float = 0.0
     right_speed: float = 0.0
+    #: (time, left travel, right travel) at the last SIP.
+    at_last_sip: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class ArcosEmulator:
@@ -350,6 +353,8 @@ class ArcosEmulator:
         self.sonar_on = True
         self._next_sip = self._t + self.config.sip_cycle_s
         self._last_rx = self._t
+        o = self.odometry
+        o.at_last_sip = (self._t, o.left_travel_m, o.right_travel_m)
 
     def _command(self, c: ReceivedCommand) -> None:
         n, a = c.number, c.int_arg
@@ -443,7 +448,7 @@ class ArcosEmulator:
         return v_t == m.v and w_t == m.w
 
     def _physics(self, dt: float) -> None:
-        if dt <= 0:
+        if dt <= 1e-9:  # a sliver left by floating-point SIP boundaries: nothing moves in it
             return
         if self.state is SyncState.OPEN and self._t - self._last_rx > self.config.watchdog_s:
             self.watchdog_tripped = True
@@ -500,10 +505,14 @@ class ArcosEmulator:
         o.x, o.y, o.th = float(x), float(y), float(th)
         o.left_travel_m += dl
         o.right_travel_m += dr
-        o.left_speed, o.right_speed = dl / dt, dr / dt
 
     def _emit_sip(self) -> None:
         o, p = self.odometry, self.params
+        t0, l0, r0 = o.at_last_sip
+        if self._t - t0 > 1e-9:
+            o.left_speed = (o.left_travel_m - l0) / (self._t - t0)
+            o.right_speed = (o.right_travel_m - r0) / (self._t - t0)
+        o.at_last_sip = (self._t, o.left_travel_m, o.right_travel_m)
         self.ground_truth.append(TruthSample(self._t, *self.true_pose, self.motion.v, self.motion.w, self.stalled))
         flags = (FLAG_MOTORS if self.motors_enabled else 0) | (FLAG_SONAR_MASK if self.sonar_on else 0)
         flags |= FLAG_ESTOP if self.estop_pressed else 0
@@ -541,7 +550,7 @@ class ArcosEmulator:
 def replace_odometry(o: _Odometry) -> _Odometry:
     """SETO: the odometric pose returns to (0, 0, 0); wheel travel counters keep counting."""
     return _Odometry(left_travel_m=o.left_travel_m, right_travel_m=o.right_travel_m,
-                     left_speed=o.left_speed, right_speed=o.right_speed)
+                     left_speed=o.left_speed, right_speed=o.right_speed, at_last_sip=o.at_last_sip)
 
 
 def _wrap16(v: int) -> int:

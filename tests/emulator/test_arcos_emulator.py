@@ -201,3 +201,22 @@ def test_gyro_packets_bias_learnt_at_rest_then_rate_measured() -> None:
             state = robot.read_state()
             rates.append(math.degrees(state.gyro_rad_s))
         assert np.mean(rates[-20:]) == pytest.approx(30.0, abs=1.0)
+
+
+def test_wheel_speeds_stay_sane_when_time_advances_in_slivers() -> None:
+    """Wheel speeds are travel over the SIP cycle: a 1e-13 s physics sliver with slip noise once overflowed a SIP."""
+    from p3dx_driver.emulator.arcos_robot import OdometryError
+
+    host = Host(odometry_error=OdometryError(slip_std=0.05), seed=3)
+    open_like_aria(host)
+    host.send(cmd.enable_motors(True) + cmd.vel(400))
+    frames = []
+    for k in range(3000):  # ragged advances that land a hair either side of SIP boundaries
+        host.t += 0.1 / 3 + (1e-13 if k % 2 else -1e-13)
+        host.emu.advance(host.t)
+        if k % 10 == 0:
+            host.emu.receive(cmd.pulse(), host.t)
+        frames += host.decoder.feed(host.emu.take_output())
+    sips = host.sips(frames)
+    assert len(sips) > 900
+    assert max(abs(s.left_vel_mm_s) for s in sips[20:]) < 600
