@@ -79,7 +79,7 @@ import numpy as np
 from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
-from p3dx_driver.errors import ConfigError, P3dxError
+from p3dx_driver.errors import BagError, ConfigError
 from p3dx_driver.lasers.scan import Scan
 
 log = logging.getLogger(__name__)
@@ -180,10 +180,6 @@ _DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
 _DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
            "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
            "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
-
-
-class BagError(P3dxError):
-    """A bag could not be written, or an unfinalised one could not be recovered."""
 
 
 def make_typestore(ros1: bool = False, distro: str = "humble") -> Any:

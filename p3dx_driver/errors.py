@@ -13,6 +13,8 @@ them into one line and a non-zero exit code with a single ``except`` clause::
     ├── NotAPioneerError (HandshakeError)  the far end answered, but is not a Pioneer
     ├── ConnectionLost                     the SIP stream stopped; commands are refused until reconnect
     ├── LaserError                         a scanner misbehaved or is not the named model
+    │   └── ScannerStalled                 a streaming scanner went silent, or could not be restarted yet
+    ├── BagError                           a bag could not be written or recovered
     ├── PolicyError                        a model file is missing, corrupt or breaks the state contract
     └── ConfigError (also ValueError)      bad URL, parameter, map file or model card
 
@@ -79,6 +81,14 @@ class ConnectionLost(P3dxError):
 
 class LaserError(P3dxError):
     """A laser scanner failed, stopped streaming, or is not the model that was named."""
+
+
+class ScannerStalled(LaserError):
+    """A streaming scanner sent no valid data for the stall timeout, or could not be restarted yet."""
+
+
+class BagError(P3dxError):
+    """A bag could not be written, or an unfinalised one could not be recovered."""
 
 
 class PolicyError(P3dxError):

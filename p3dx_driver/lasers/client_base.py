@@ -30,7 +30,7 @@ from collections.abc import Callable
 from types import TracebackType
 
 from p3dx_driver.clock import Clock
-from p3dx_driver.errors import LaserError, LinkError
+from p3dx_driver.errors import LaserError, LinkError, ScannerStalled
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.transport.link import Link
 
@@ -47,10 +47,6 @@ MAX_PENDING_SCANS = 4
 #: How long the link must be quiet before a flush counts as done, and the longest a flush may take.
 FLUSH_QUIET_S = 0.05
 FLUSH_MAX_S = 0.5
-
-
-class ScannerStalled(LaserError):
-    """A streaming scanner sent no valid data for the stall timeout, or could not be restarted yet."""
 
 
 class LaserClient(ABC):
