@@ -110,7 +110,8 @@ class Mission:
         self.localiser = Localiser(self.grid, self.mount, LocaliserParams())
         self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance,
                                       update_map=False)
-        self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5)))
+        self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5), robot_radius_m=p.radius_m),
+                                           laser_mount=self.mount)
         self.memory: NodeMemory | None = None
         self.on_cycle = on_cycle
         self.last_decision: Decision | None = None

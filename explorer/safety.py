@@ -6,18 +6,25 @@ precedence (the first that fires decides; every override is reported with its re
 1. **E-stop** (SIP FLAGS bit 5) or motors disabled by the robot: command zero.
 2. **Contact** (a stall or bumper bit in the SIP): back off straight for ``contact_backoff_s``, then turn
    away for ``contact_turn_s``.
-3. **Narrow passage** (GDAE's ``side_min_in`` 0.62 m on *both* sides, about 38-50 deg, while the cone
-   straight ahead inside them is clear): squeeze through straight at ``narrow_speed``. It is checked before
-   the front rule because the side bands lie inside the front rule's +-64 deg.
-4. **Front obstacle** (GDAE's ``min_in`` 0.62 m over about +-64 deg): stop and turn toward the side with
-   more room, the turn direction latched until the front clears.
-5. **Braking envelope** (ours): forward speed is capped so that the robot can stop, at ``brake_m_s2``,
-   ``brake_margin_m`` short of the nearest return ahead. GDAE's 0.62 m rule alone is not enough at 0.5 m/s
-   on a P3-DX whose firmware decelerates at 0.3 m/s^2 (0.42 m to stop, plus a cycle of latency).
-6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
+3. **Front obstacle** (GDAE's ``min_in`` 0.62 m): when the policy asks to move forward but a return lies
+   closer than ``front_min_m`` *on the arc the command would sweep*, stop and turn in place (toward the
+   policy's own turn when it asks for one, else toward the side with more room), the direction latched
+   until the way is free.
+4. **Braking envelope** (ours): forward speed is capped so that the robot, a disc of ``robot_radius_m`` plus
+   ``clearance_m``, can stop ``stop_margin_m`` short of the first return on its arc, with one
+   ``latency_s`` of reaction and braking at ``brake_m_s2``.
+5. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
    turn if the front is blocked, for ``escape_s``.
-7. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
+6. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
+
+Departure from GDAE, measured: GDAE judges the *raw* minimum range over +-64 deg, and forces a straight
+squeeze at 0.3 m/s when both sides are within 0.62 m. On a 0.5 m-radius disc path that fires on every door
+jamb the robot clears by 0.3 m: in simple_rooms (1.2 m doors) the raw rule overrode the policy in 1421 of
+3676 cycles and the goal room was never entered. Here every distance is measured along the swept arc of
+the robot's own footprint, so a jamb beside the path is not an obstacle and the narrow-passage rule is not
+needed; a wall the arc meets is stopped for just as early. Points already inside the clearance band (the
+robot passing a wall closely) block only motion that would bring them closer still.
 
 Thresholds are GDAE's defaults (``GDAM_args``), converted from per-iteration to per-second where GDAE's
 loop was unthrottled.
@@ -34,17 +41,20 @@ import numpy as np
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.robot import RobotState
 
+Pose2 = tuple[float, float, float]
+
 
 @dataclass(frozen=True, slots=True)
 class SafetyParams:
     """Supervisor thresholds (GDAE defaults where GDAE has one)."""
 
-    front_min_m: float = 0.62  # GDAE min_in
-    front_half_angle_rad: float = math.radians(64.3)  # GDAE: beams 720/7 .. 6*720/7 of the front 180 deg
-    side_min_m: float = 0.62  # GDAE side_min_in
-    side_angles_rad: tuple[float, float] = (math.radians(38.6), math.radians(50.0))
+    front_min_m: float = 0.62  # GDAE min_in, measured from the robot's centre along its arc
+    robot_radius_m: float = 0.25  # ARIA's p3dx robotRadius
+    clearance_m: float = 0.05  # kept from walls on top of the radius
+    arc_horizon_m: float = 1.5  # how far along the commanded arc returns are looked for
+    arc_step_m: float = 0.02
     turn_speed: float = 1.0  # rad/s, GDAE's recovery turn
-    narrow_speed: float = 0.3  # m/s, GDAE's squeeze speed
+    min_forward_m_s: float = 0.02  # slower than this is "turning in place": no arc to check
     contact_backoff_s: float = 1.0
     contact_backoff_speed: float = 0.1
     contact_turn_s: float = 1.0
@@ -54,7 +64,8 @@ class SafetyParams:
     escape_speed: float = 0.35
     escape_turn: float = 0.7
     brake_m_s2: float = 0.25  # below the firmware's 0.3 m/s^2 default deceleration
-    brake_margin_m: float = 0.35  # from the laser: 0.21 m of robot ahead of the centre plus 0.14 m to spare
+    latency_s: float = 0.2  # one SIP cycle to act, one for the firmware to start braking
+    stop_margin_m: float = 0.05
     v_max: float = 0.5
     w_max: float = 1.0
     accel_m_s2: float = 0.3  # the firmware's default ramp
@@ -72,20 +83,58 @@ class SafetyEvent:
     command: tuple[float, float]
 
 
+def scan_points_in_robot(scan: Scan, laser_mount: Pose2) -> np.ndarray:
+    """(N, 2) returns of ``scan`` in the robot frame (x ahead, y left), no-return beams left out."""
+    valid = scan.valid
+    a, r = np.asarray(scan.angles)[valid], np.asarray(scan.ranges)[valid]
+    mx, my, mth = laser_mount
+    return np.stack([mx + r * np.cos(a + mth), my + r * np.sin(a + mth)], axis=-1)
+
+
+def free_arc_length(points: np.ndarray, v: float, w: float, radius: float, horizon: float, step: float) -> float:
+    """How far (m of travel) the robot can follow the arc of ``(v, w)``, v > 0, before a disc of ``radius``
+    around its centre reaches a point of ``points`` (robot frame); ``horizon`` if nothing is met.
+
+    A point already closer than ``radius`` shrinks the disc to its present distance, so passing a wall
+    closely stays allowed while turning into it is not. Pure; the arc is sampled every ``step``.
+    """
+    if points.size == 0:
+        return horizon
+    d_now = np.hypot(points[:, 0], points[:, 1])
+    near = d_now < horizon + radius
+    pts, d_now = points[near], d_now[near]
+    if pts.size == 0:
+        return horizon
+    r_eff = np.minimum(radius, d_now - 1e-3)
+    s = np.arange(step, horizon + 1e-9, step)
+    k = w / v
+    if abs(k) < 1e-6:
+        cx, cy = s, np.zeros_like(s)
+    else:
+        cx, cy = np.sin(k * s) / k, (1.0 - np.cos(k * s)) / k
+    d = np.hypot(pts[None, :, 0] - cx[:, None], pts[None, :, 1] - cy[:, None])
+    hit = np.any(d < r_eff[None, :], axis=1)
+    if not hit.any():
+        return horizon
+    return float(s[int(np.argmax(hit))] - step)
+
+
 class SafetySupervisor:
     """Filters (v, w) each cycle; stateful (latches, manoeuvre timers, pose history)."""
 
-    def __init__(self, params: SafetyParams = SafetyParams()) -> None:
+    def __init__(self, params: SafetyParams = SafetyParams(), laser_mount: Pose2 = (0.0, 0.0, 0.0)) -> None:
         self.p = params
+        self.laser_mount = laser_mount
         self._turn_sign = 0.0
         self._manoeuvre: tuple[str, float, tuple[float, float]] | None = None  # rule, until, command
+        self._queued_turn: tuple[float, tuple[float, float]] | None = None
         self._history: deque[tuple[float, float, float]] = deque()
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
         self.events: list[SafetyEvent] = []
 
     def filter(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
-               pose: tuple[float, float, float]) -> tuple[tuple[float, float], SafetyEvent | None]:
+               pose: Pose2) -> tuple[tuple[float, float], SafetyEvent | None]:
         """The command to send for the policy's ``action``, and the override event if one fired."""
         rule, command = self._rules(t, action, state, scan, pose)
         command = self._limit(t, command if rule else action)
@@ -96,7 +145,7 @@ class SafetySupervisor:
 
     # ------------------------------------------------------------------ rules
     def _rules(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
-               pose: tuple[float, float, float]) -> tuple[str, tuple[float, float]]:
+               pose: Pose2) -> tuple[str, tuple[float, float]]:
         p = self.p
         self._remember(t, pose)
         if state.estop or not state.motors_enabled:
@@ -112,47 +161,44 @@ class SafetySupervisor:
             if t < until:
                 return rule, cmd
             self._manoeuvre = None
-            if rule == "contact_backoff" and getattr(self, "_queued_turn", None):
+            if rule == "contact_backoff" and self._queued_turn is not None:
                 until2, cmd2 = self._queued_turn
                 self._queued_turn = None
                 self._manoeuvre = ("contact_turn", until2, cmd2)
                 return "contact_turn", cmd2
-        front, left, right, centre = self._sectors(scan)
-        if left < p.side_min_m and right < p.side_min_m and centre >= p.front_min_m:
-            return "narrow_passage", (min(p.narrow_speed, self._braking_speed(centre)), 0.0)
-        if front < p.front_min_m:
-            if self._turn_sign == 0.0:
-                self._turn_sign = self._open_side(scan)
-            return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
-        self._turn_sign = 0.0
+        points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
+        v, w = float(action[0]), float(action[1])
+        if v > p.min_forward_m_s:
+            free = self._free(points, v, w)
+            if free + p.robot_radius_m < p.front_min_m:
+                if self._turn_sign == 0.0:
+                    self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
+                return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
+            self._turn_sign = 0.0
+            cap = self._braking_speed(free)
+            if v > cap:
+                return "braking_envelope", (cap, w)
+        else:
+            self._turn_sign = 0.0
         if self._stuck(t):
-            cmd = (0.0, p.escape_turn) if front < 2 * p.front_min_m else (p.escape_speed, 0.0)
+            ahead = self._free(points, 0.1, 0.0) + p.robot_radius_m
+            cmd = (0.0, p.escape_turn) if ahead < 2 * p.front_min_m else (p.escape_speed, 0.0)
             self._manoeuvre = ("stuck_escape", t + p.escape_s, cmd)
             self._history.clear()
             return "stuck", cmd
-        cap = self._braking_speed(front)
-        if action[0] > cap:
-            return "braking_envelope", (cap, float(action[1]))
         return "", action
 
-    def _braking_speed(self, free_ahead_m: float) -> float:
-        """The fastest forward speed that still stops ``brake_margin_m`` short of a return ``free_ahead_m`` away."""
-        room = max(0.0, free_ahead_m - self.p.brake_margin_m)
-        return math.sqrt(2.0 * self.p.brake_m_s2 * room)
+    def _free(self, points: np.ndarray, v: float, w: float) -> float:
+        p = self.p
+        return free_arc_length(points, v, w, p.robot_radius_m + p.clearance_m, p.arc_horizon_m, p.arc_step_m)
 
-    def _sectors(self, scan: Scan | None) -> tuple[float, float, float, float]:
-        """Nearest return in front, in the left and right side bands, and in the cone between them (m)."""
-        if scan is None:
-            return math.inf, math.inf, math.inf, math.inf
-        a, r = scan.angles, np.where(scan.valid, scan.ranges, np.inf)
-        lo, hi = self.p.side_angles_rad
-
-        def nearest(mask: np.ndarray) -> float:
-            sel = r[mask]
-            return float(sel.min()) if sel.size else math.inf
-
-        return (nearest(np.abs(a) <= self.p.front_half_angle_rad), nearest((a >= lo) & (a <= hi)),
-                nearest((a <= -lo) & (a >= -hi)), nearest(np.abs(a) < lo))
+    def _braking_speed(self, free_m: float) -> float:
+        """The fastest forward speed from which the robot, reacting after ``latency_s``, still stops
+        ``stop_margin_m`` short of an obstacle ``free_m`` along its arc."""
+        p = self.p
+        room = max(0.0, free_m - p.stop_margin_m)
+        a, lat = p.brake_m_s2, p.latency_s
+        return -a * lat + math.sqrt((a * lat) ** 2 + 2.0 * a * room)
 
     def _open_side(self, scan: Scan | None) -> float:
         """+1 (turn left) if the left half has more room than the right, else -1."""
@@ -165,7 +211,7 @@ class SafetySupervisor:
         rmin = float(right.min()) if right.size else math.inf
         return 1.0 if lmin >= rmin else -1.0
 
-    def _remember(self, t: float, pose: tuple[float, float, float]) -> None:
+    def _remember(self, t: float, pose: Pose2) -> None:
         self._history.append((t, pose[0], pose[1]))
         while self._history and self._history[0][0] < t - self.p.stuck_window_s:
             self._history.popleft()

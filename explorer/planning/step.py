@@ -27,11 +27,11 @@ from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import FrontierParams, nearest_frontier
 from explorer.planning.idle import IdleParams, idle_scores
 from explorer.planning.nodes import NodeMemory
-from explorer.planning.path import Costmap, PlannerParams, build_costmap, plan, segment_clear, segments_clear
+from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
+                                    segments_clear, snap_to_free)
 from explorer.planning.poi import PoiParams, extract_pois, laser_pose_in_map, to_map_frame
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.sim.map_file import OCCUPIED
 
 Pose2D = tuple[float, float, float]
 STRATEGIES = ("idle", "nf")
@@ -144,19 +144,20 @@ def step(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, goal
 def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
             p: StepParams) -> Decision:
     costmap = build_costmap(grid, p.planner)
-    if _goal_blocked(grid, goal_xy, memory.params.delete_range):
+    aim = _goal_aim(costmap, goal_xy, p)
+    if aim is None:
         memory.goal_suspended = True
-    if not memory.goal_suspended and segment_clear(costmap, robot, goal_xy, known_only=True):
+    if not memory.goal_suspended and aim is not None and segment_clear(costmap, robot, aim, known_only=True):
         memory.select(goal_xy, is_goal=True, robot_xy=robot)
-        memory.waypoint, memory.path = goal_xy.copy(), None
+        memory.waypoint, memory.path = aim.copy(), None
         return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, None, "goal in sight")
     if p.strategy == "idle":
-        return _select_idle(grid, costmap, memory, robot, goal_xy, p)
-    return _select_frontier(costmap, memory, robot, goal_xy, p)
+        return _select_idle(grid, costmap, memory, robot, goal_xy, aim, p)
+    return _select_frontier(costmap, memory, robot, goal_xy, aim, p)
 
 
 def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robot: np.ndarray,
-                 goal_xy: np.ndarray, p: StepParams) -> Decision:
+                 goal_xy: np.ndarray, aim: np.ndarray | None, p: StepParams) -> Decision:
     for _ in range(p.max_plan_attempts):
         if memory.exhausted():
             return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="every node exhausted")
@@ -164,7 +165,7 @@ def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robo
         i = int(np.argmin(idle_scores(cands, robot, goal_xy, grid, p.idle)))
         is_goal = not memory.goal_suspended and i == len(cands) - 1
         target = cands[i].copy()
-        route = _route(costmap, robot, target, p)
+        route = _route(costmap, robot, aim if is_goal and aim is not None else target, p)
         if route is None:
             if is_goal:
                 memory.goal_suspended = True
@@ -180,19 +181,34 @@ def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robo
 
 
 def _select_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
-                     p: StepParams) -> Decision:
+                     aim: np.ndarray | None, p: StepParams) -> Decision:
     exclude = np.concatenate([memory.deleted, memory.reached_targets])
     frontier = nearest_frontier(costmap, robot, exclude, p.frontier, p.planner)
     if frontier is not None:
         memory.select(frontier.point, is_goal=False, robot_xy=robot)
         memory.waypoint, memory.path = _waypoint_on(costmap, frontier.path.waypoints, robot, frontier.point, p)
         return Decision(Outcome.WAYPOINT, memory.waypoint, frontier.point, memory.path, "frontier")
-    route = None if memory.goal_suspended else _route(costmap, robot, goal_xy, p)
+    route = None if memory.goal_suspended or aim is None else _route(costmap, robot, aim, p)
     if route is None:
         return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no frontier left, no path to goal")
     memory.select(goal_xy, is_goal=True, robot_xy=robot)
     memory.waypoint, memory.path = route
     return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, memory.path, "goal by path")
+
+
+def _goal_aim(costmap: Costmap, goal_xy: np.ndarray, p: StepParams) -> np.ndarray | None:
+    """Where the robot drives to reach the goal: the goal itself when the robot fits there, else the
+    nearest planning cell it fits in that still lies within the arrival radius; None when there is none.
+
+    A goal 0.4 m from a wall is a normal request, but the costmap inflates that wall by the robot's radius
+    and the map's walls wander by a localisation error or two: demanding the goal's own cell would suspend
+    such a goal for good (measured: simple_rooms task 0 explored every room, stood 3 m from its goal and
+    gave up). Only a goal with no room for the robot anywhere within the arrival radius is blocked.
+    """
+    if is_free(costmap, goal_xy):
+        return goal_xy
+    cell = snap_to_free(costmap, goal_xy, min(p.planner.snap_radius, 0.9 * p.goal_tolerance))
+    return None if cell is None else costmap.to_world(cell[None])[0]
 
 
 def _route(costmap: Costmap, robot: np.ndarray, target: np.ndarray,
@@ -259,13 +275,6 @@ def _hits(scan: Scan, laser_pose: Pose2D) -> np.ndarray:
     valid = scan.valid
     polar = np.stack([np.asarray(scan.angles)[valid], np.asarray(scan.ranges)[valid]], axis=-1)
     return to_map_frame(polar, laser_pose)
-
-
-def _goal_blocked(grid: OccupancyGrid, goal_xy: np.ndarray, radius: float) -> bool:
-    """Whether our map shows an obstacle within ``radius`` of the goal."""
-    ang = np.linspace(0.0, 2.0 * math.pi, 12, endpoint=False)
-    ring = np.concatenate([goal_xy[None], goal_xy + radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)])
-    return bool(np.any(grid.states_at(ring) == OCCUPIED))
 
 
 def _goal_visible_fine(grid: OccupancyGrid, robot: np.ndarray, goal_xy: np.ndarray) -> bool:

@@ -76,13 +76,52 @@ def test_estop_forces_zero() -> None:
     assert cmd == (0.0, 0.0) and ev is not None and ev.rule == "estop"
 
 
-def test_narrow_passage_goes_straight_and_front_obstacle_turns_to_open_side() -> None:
+def corridor_scan(half_width: float, end: float = math.inf) -> Scan:
+    """A laser at the robot's centre between two walls ``half_width`` to each side, and a wall ``end`` ahead."""
+    a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    with np.errstate(divide="ignore"):
+        side = np.where(np.abs(np.sin(a)) > 1e-9, half_width / np.abs(np.sin(a)), np.inf)
+        ahead = np.where(np.cos(a) > 1e-9, end / np.cos(a), np.inf)
+    r = np.minimum(side, ahead)
+    return Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
+
+
+def test_a_door_the_robot_fits_through_is_not_refused() -> None:
+    """GDAE's raw 0.62 m rule would stop here (the jambs are 0.45 m off); the swept arc is clear."""
     s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
-    cmd, ev = s.filter(0.0, (0.1, 0.8), _state(), open_scan(left=0.5, right=0.5), (0, 0, 0))
-    assert ev.rule == "narrow_passage" and cmd == (0.3, 0.0)
+    cmd, ev = s.filter(0.0, (0.4, 0.0), _state(), corridor_scan(0.45), (0, 0, 0))
+    assert ev is None and cmd == (0.4, 0.0)
+    cmd, ev = s.filter(0.1, (0.4, 1.0), _state(), corridor_scan(0.45), (0, 0, 0))  # but not turning into a jamb
+    assert ev is not None and cmd[0] < 0.4
+
+
+def test_wall_on_the_arc_stops_and_turns_toward_the_open_side() -> None:
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
     scan = open_scan(front=0.4, left=3.0, right=1.0)
     cmd, ev = s.filter(0.1, (0.5, 0.0), _state(), scan, (0, 0, 0))
     assert ev.rule == "front_obstacle" and cmd[0] == 0.0 and cmd[1] > 0  # left has more room
+    cmd, ev = s.filter(0.2, (0.5, -0.05), _state(), open_scan(front=0.4, left=1.0, right=3.0), (0, 0, 0))
+    assert ev.rule == "front_obstacle" and cmd[1] > 0  # the turn direction is latched until the way is free
+
+
+def test_the_policy_turning_away_from_a_wall_is_let_through() -> None:
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    scan = corridor_scan(2.0, end=0.6)
+    cmd, ev = s.filter(0.0, (0.2, 1.0), _state(), scan, (0, 0, 0))  # a tight left arc that clears the wall
+    assert ev is None and cmd == (0.2, 1.0)
+    cmd, ev = s.filter(0.1, (0.5, 0.0), _state(), scan, (0, 0, 0))  # straight on: stop and turn
+    assert ev.rule == "front_obstacle"
+
+
+def test_braking_envelope_stops_short_of_the_wall() -> None:
+    p = SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100)
+    s = SafetySupervisor(p)
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(), corridor_scan(3.0, end=0.9), (0, 0, 0))
+    assert ev.rule == "braking_envelope"
+    v = cmd[0]
+    free = 0.9 - p.robot_radius_m - p.clearance_m
+    assert 0 < v < 0.5
+    assert v * p.latency_s + v * v / (2 * p.brake_m_s2) <= free - p.stop_margin_m + 1e-6
 
 
 def test_contact_backs_off_then_turns() -> None:
