@@ -9,7 +9,9 @@ REP-105 frames come out of this one object:
 Each scan is matched against the map *before* it is added to it, at the fused pose, so the map and
 the pose correct each other. The matcher's distance field is rebuilt at most every ``field_refresh_s``
 of scan time, or when the robot nears the edge of the window it covers: a full signed-distance
-transform is the expensive part of a match.
+transform is the expensive part of a match. Matching (:meth:`Localiser.match_scan`) is on the control
+path; mapping and the field rebuild (:meth:`Localiser.maintain`) are not, so a loop with a deadline runs
+them after its command is sent.
 """
 
 from __future__ import annotations
@@ -66,6 +68,9 @@ class Localiser:
         self.matches_skipped = 0
         #: Fused poses at recent SIPs, to look up where the robot was when a scan was taken.
         self._history: deque[tuple[float, Pose2]] = deque(maxlen=20)
+        #: Scans matched but not yet mapped, with the pose to map them at (see :meth:`maintain`).
+        self._pending: list[tuple[Scan, Pose2]] = []
+        self._last_scan_t: float | None = None
 
     # ------------------------------------------------------------------ inputs
     def on_state(self, state: RobotState) -> None:
@@ -86,12 +91,19 @@ class Localiser:
         self._history.append((state.stamp, self.ekf.pose))
 
     def on_scan(self, scan: Scan) -> MatchResult | None:
-        """One scan: correct the pose by matching it to the map, then add it to the map.
+        """One scan: :meth:`match_scan`, then :meth:`maintain` (map it, refresh the matcher's field)."""
+        result = self.match_scan(scan)
+        self.maintain()
+        return result
+
+    def match_scan(self, scan: Scan) -> MatchResult | None:
+        """Correct the pose by matching ``scan`` to the map; the scan is queued for :meth:`maintain` to map.
 
         A scanner sweeps for ``scan.scan_time`` and the scan arrives after it: the match is made at the
         fused pose of the sweep's middle, and its correction carried forward to now (the usual delayed-
         measurement approximation). While the robot turns faster than ``max_match_turn_rad_s`` the sweep is
-        smeared by the turn, so the pose is left to odometry and the gyro for that scan.
+        smeared by the turn, so the pose is left to odometry and the gyro for that scan, and the scan is not
+        mapped either.
         """
         if self.ekf is None:
             return None
@@ -102,9 +114,11 @@ class Localiser:
         if self._scans > self.params.warmup_scans and turning:
             self.matches_skipped += 1
         elif self._scans > self.params.warmup_scans:
-            field = self._field_for(scan.stamp)
+            if self._field is None:
+                self._rebuild_field(scan.stamp)
+            assert self._field is not None
             pts = scan_points(scan.angles, scan.ranges, scan.range_min, scan.range_max)
-            result = match(field, pts, self.laser_mount, at, self.params.match)
+            result = match(self._field, pts, self.laser_mount, at, self.params.match)
             self.last_match = result
             if result.accepted:
                 self.matches_accepted += 1
@@ -113,9 +127,28 @@ class Localiser:
                 at = result.pose
             else:
                 self.matches_rejected += 1
-        if self.params.update_map and not turning:  # a smeared sweep would blur the map too
-            self.grid.update(scan, at, self.laser_mount)
+        self._last_scan_t = scan.stamp
+        if self.params.update_map and not turning:
+            self._pending.append((scan, at))
         return result
+
+    def maintain(self) -> None:
+        """The work no command waits for: fold the queued scans into the map and rebuild the matcher's
+        distance field when it is ``field_refresh_s`` old or the robot nears its edge.
+
+        The mission calls this after sending the cycle's command, in the slack before the next SIP; the
+        next scan is then matched against a field that holds this one.
+        """
+        for scan, at in self._pending:
+            self.grid.update(scan, at, self.laser_mount)
+        self._pending.clear()
+        p = self.params
+        if self._last_scan_t is None or self._scans < self.params.warmup_scans:
+            return
+        x, y, _ = self.pose
+        far = math.hypot(x - self._field_centre[0], y - self._field_centre[1]) > p.field_half_size_m - p.field_margin_m
+        if self._field is None or far or self._last_scan_t - self._field_built >= p.field_refresh_s:
+            self._rebuild_field(self._last_scan_t)
 
     def pose_at(self, t: float) -> Pose2:
         """The fused pose at time ``t``, interpolated between recent SIPs (the newest if ``t`` is later)."""
@@ -155,12 +188,9 @@ class Localiser:
         return self.ekf.estimate() if self.ekf is not None else None
 
     # ------------------------------------------------------------------ internals
-    def _field_for(self, t: float) -> DistanceField:
-        p = self.params
+    def _rebuild_field(self, t: float) -> None:
+        g = self.grid
         x, y, _ = self.pose
-        far = math.hypot(x - self._field_centre[0], y - self._field_centre[1]) > p.field_half_size_m - p.field_margin_m
-        if self._field is None or far or t - self._field_built >= p.field_refresh_s:
-            g = self.grid
-            self._field = DistanceField.around(g.occupied_mask(), g.resolution, g.origin, (x, y), p.field_half_size_m)
-            self._field_built, self._field_centre = t, (x, y)
-        return self._field
+        self._field = DistanceField.around(g.occupied_mask(), g.resolution, g.origin, (x, y),
+                                           self.params.field_half_size_m)
+        self._field_built, self._field_centre = t, (x, y)

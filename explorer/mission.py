@@ -1,9 +1,14 @@
 """The mission loop: GDAE's Algorithm 1 on a robot, one cycle per SIP.
 
 Each cycle: read the SIP (which paces the loop at the robot's 10 Hz) and the newest scan; update the
-EKF and the map; let the global layer (POIs, node memory, IDLE or nearest frontier, backtracking) choose a
-waypoint; build the policy state; run the ONNX policy; pass its action through the safety supervisor;
-send the command. The same code drives a real robot, MobileSim, and the emulator over pty or lockstep.
+EKF (odometry, gyro, scan match); fold the scan into the node memory and decide whether a new target is
+due; build the policy state toward the current waypoint; run the ONNX policy; pass its action through
+the safety supervisor; send the command. Then, with the command on its way, the work no command waits
+for: the scan is added to the map, the matcher's field refreshed, and, when due, the global layer (IDLE
+or nearest frontier, backtracking through the planner) chooses the next waypoint, which steers from the
+next cycle on. That keeps the SIP-to-command path to a few milliseconds while a plan across a large map
+takes tens, as a planner thread would, but deterministically. The same code drives a real robot,
+MobileSim, and the emulator over pty or lockstep.
 
 The map frame is the odometry frame at start (REP-105): a goal (12, -3) is 12 m ahead and 3 m to the right
 of where the robot stood when the mission began.
@@ -23,7 +28,7 @@ import numpy as np
 from explorer.localisation import Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.nodes import NodeMemory
-from explorer.planning.step import Decision, Outcome, StepParams, step
+from explorer.planning.step import Decision, Outcome, StepParams, observe, select
 from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
@@ -71,6 +76,7 @@ class CycleInfo:
     command: tuple[float, float]
     safety: SafetyEvent | None
     compute_s: float
+    total_s: float
     distance_m: float
     elapsed_s: float
 
@@ -85,7 +91,10 @@ class MissionResult:
     distance_m: float
     contacts: int
     min_clearance_m: float
+    #: Per cycle: SIP in to command out (the control path), and the whole cycle's work with what runs
+    #: after the command (mapping, the matcher's field, target selection and planning).
     cycle_compute_s: list[float] = field(default_factory=list)
+    cycle_total_s: list[float] = field(default_factory=list)
     trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, yaw (map)
     waypoints: list[tuple[float, float]] = field(default_factory=list)
     safety_events: list[SafetyEvent] = field(default_factory=list)
@@ -147,7 +156,7 @@ class Mission:
                 new = self.laser.poll()
                 if new is not None:
                     scan = new
-                    self.localiser.on_scan(scan)
+                    self.localiser.match_scan(scan)
                 pose = self.localiser.pose
                 if scan is None:
                     if rec.duration_s > cfg.first_scan_timeout_s:
@@ -155,33 +164,38 @@ class Mission:
                         break
                     robot.stop()
                     continue
-                decision = None
-                if new is not None or self.last_decision is None:
+                decision, select_due = None, False
+                if new is not None:
                     if self.memory is None:
                         self.memory = NodeMemory.start(cfg.goal, pose)
-                    decision = step(scan, pose, self.grid, self.memory, cfg.goal, self.step_params)
-                    self.last_decision = decision
-                    if decision.outcome is Outcome.GOAL_REACHED:
-                        rec.outcome, rec.reason = "reached", decision.reason
-                        break
-                    if decision.outcome is Outcome.GOAL_UNREACHABLE:
-                        rec.outcome, rec.reason = "unreachable", decision.reason
-                        break
-                d = self.last_decision
-                if d is not None and d.outcome is Outcome.SEARCHING:
-                    action = (0.0, 0.3)  # no usable node: turn in place and look, as GDAE does
-                else:
-                    target = d.waypoint if d is not None and d.waypoint is not None else cfg.goal
-                    action = self.policy.act(scan, np.asarray(pose), np.asarray(target, dtype=float), prev_action)
+                    decision = observe(scan, pose, self.grid, self.memory, cfg.goal, self.step_params)
+                    if decision is not None:
+                        self.last_decision = decision
+                        if decision.outcome is Outcome.GOAL_REACHED:
+                            rec.outcome, rec.reason = "reached", decision.reason
+                            break
+                    select_due = decision is None
+                action = self._action(scan, pose, prev_action)
                 command, event = self.supervisor.filter(state.stamp, action, state, scan, pose)
                 robot.drive(*command)
                 prev_action = np.array(command, dtype=float)
                 compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
-                self._record(rec, state, scan, new is not None, pose, d, command, compute, last_xy, in_contact)
+                # After the command: the work no command waits for, in the slack before the next SIP.
+                self.localiser.maintain()
+                if select_due:
+                    assert self.memory is not None
+                    decision = select(self.grid, self.memory, pose, cfg.goal, self.step_params)
+                    self.last_decision = decision
+                total = time.perf_counter() - wall0 - (self._device_seconds() - device0)
+                self._record(rec, state, scan, new is not None, pose, self.last_decision, command, compute, total,
+                             last_xy, in_contact)
                 last_xy, in_contact = (pose[0], pose[1]), state.stalled or state.bumped
                 if self.on_cycle is not None:
                     self.on_cycle(CycleInfo(state.stamp, state, scan, new is not None, pose, decision, action, command,
-                                            event, compute, rec.distance_m, rec.duration_s))
+                                            event, compute, total, rec.distance_m, rec.duration_s))
+                if decision is not None and decision.outcome is Outcome.GOAL_UNREACHABLE:
+                    rec.outcome, rec.reason = "unreachable", decision.reason
+                    break
                 if self._stop_requested:
                     rec.outcome, rec.reason = "interrupted", "stop requested"
                     break
@@ -195,14 +209,30 @@ class Mission:
                 log.warning("could not stop the robot: %s", exc)
         return rec
 
+    def _action(self, scan: Scan, pose: Pose2, prev_action: np.ndarray) -> tuple[float, float]:
+        """The policy's action toward the current waypoint (the goal until the first selection).
+
+        With no usable target (every plan failed this time) the robot turns in place and looks, as GDAE
+        does; before the first selection it waits.
+        """
+        d = self.last_decision
+        if d is None:
+            return (0.0, 0.0)
+        if d.outcome is Outcome.SEARCHING:
+            return (0.0, 0.3)
+        target = d.waypoint if d.waypoint is not None else self.config.goal
+        return self.policy.act(scan, np.asarray(pose), np.asarray(target, dtype=float), prev_action)
+
     def _device_seconds(self) -> float:
         """Time the emulated devices behind lockstep links have used (0 on real links): not our compute."""
         return sum(getattr(link, "device_seconds", 0.0) for link in (self.robot.link, self.laser.link))
 
     @staticmethod
     def _record(rec: MissionResult, state: RobotState, scan: Scan, new_scan: bool, pose: Pose2, d: Decision | None,
-                command: tuple[float, float], compute: float, last_xy: tuple[float, float], in_contact: bool) -> None:
+                command: tuple[float, float], compute: float, total: float, last_xy: tuple[float, float],
+                in_contact: bool) -> None:
         rec.cycle_compute_s.append(compute)
+        rec.cycle_total_s.append(total)
         if rec.first_motion_s is None and command[0] > 0:
             rec.first_motion_s = rec.duration_s
         rec.distance_m += math.hypot(pose[0] - last_xy[0], pose[1] - last_xy[1])

@@ -47,7 +47,8 @@ class RunRecord:
         (:func:`truth_in_map`), or None on a real robot.
     :ivar collision_points: (x, y) where ground-truth contacts began (emulator); their number is the
         report's ``collisions`` when truth is given, else ``contacts`` (bumper/stall onsets) is.
-    :ivar cycle_times_s: compute time of every cycle (s).
+    :ivar cycle_times_s: control-path compute of every cycle, SIP in to command out (s).
+    :ivar cycle_totals_s: every cycle's whole compute, with the work run after the command (s).
     :ivar extra: more fields for summary.json (JSON-serialisable).
     """
 
@@ -59,6 +60,7 @@ class RunRecord:
     contacts: int = 0
     min_clearance_m: float = math.inf
     cycle_times_s: Sequence[float] = ()
+    cycle_totals_s: Sequence[float] = ()
     trajectory: Any = None
     start: tuple[float, float] | None = None
     waypoints: Sequence[Sequence[float]] = ()
@@ -85,6 +87,7 @@ class RunRecord:
             outcome=result.outcome, goal=(float(goal[0]), float(goal[1])), reason=result.reason,
             duration_s=result.duration_s, distance_m=result.distance_m, contacts=result.contacts,
             min_clearance_m=result.min_clearance_m, cycle_times_s=list(result.cycle_compute_s),
+            cycle_totals_s=list(getattr(result, "cycle_total_s", ())),
             trajectory=np.asarray(result.trajectory, dtype=float).reshape(-1, 4) if result.trajectory else None,
             waypoints=list(result.waypoints), truth=truth, collision_points=list(collision_points),
             open_nodes=getattr(memory, "open", None), visited_nodes=getattr(memory, "visited", None),
@@ -183,6 +186,7 @@ def summarise(record: RunRecord) -> dict[str, Any]:
         "contacts": int(record.contacts),
         "min_clearance_m": float(record.min_clearance_m),
         "cycle_time": cycle_stats_ms(record.cycle_times_s),
+        "cycle_time_total": cycle_stats_ms(record.cycle_totals_s),
         "safety_overrides": len(record.safety_rules),
         "safety_rules": rules,
         "waypoints": len(record.waypoints),
@@ -207,8 +211,12 @@ def summary_text(summary: Mapping[str, Any]) -> str:
         f"  collisions {summary['collisions']} ({summary['collisions_source'].replace('_', ' ')}), "
         f"min clearance {num(summary['min_clearance_m'], '.2f')} m, safety overrides {summary['safety_overrides']}",
         f"  cycle time median {num(ct.get('median_ms'), '.1f')} ms, p99 {num(ct.get('p99_ms'), '.1f')} ms, "
-        f"max {num(ct.get('max_ms'), '.1f')} ms over {ct.get('count', 0)} cycles",
+        f"max {num(ct.get('max_ms'), '.1f')} ms over {ct.get('count', 0)} cycles (SIP to command)",
     ]
+    tt = summary.get("cycle_time_total") or {}
+    if tt.get("count"):
+        lines.append(f"  whole cycle with mapping and planning: median {num(tt.get('median_ms'), '.1f')} ms, "
+                     f"p99 {num(tt.get('p99_ms'), '.1f')} ms, max {num(tt.get('max_ms'), '.1f')} ms")
     if "truth_rmse_m" in summary:
         lines.append(f"  pose error vs truth: rmse {summary['truth_rmse_m']:.3f} m, "
                      f"final {summary['truth_final_error_m']:.3f} m")

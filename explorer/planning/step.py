@@ -7,6 +7,10 @@ on our map, else the best IDLE candidate (or the nearest frontier for the ``nf``
 is far or out of sight is reached through the planner: the decision then carries the string-pulled path
 and a look-ahead waypoint on it, which is how the robot backtracks out of dead ends.
 
+:func:`step` is :func:`observe` (cheap: the memory updates and whether a re-selection is due) followed,
+when due, by :func:`select` (the costmap and the planner, tens of milliseconds on a large map); a loop
+with a deadline calls them apart, sending its command in between.
+
 No I/O, no clock, no randomness: the same inputs give the same decision on the robot, in the emulator
 and in the benchmarks. The map and the memory are updated in place (see :class:`OccupancyGrid`).
 
@@ -102,15 +106,29 @@ class StepParams:
 
 def step(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, goal: tuple[float, float],
          params: StepParams | None = None) -> Decision:
-    """One cycle of Algorithm 1 (see the module notes); ``grid`` and ``memory`` are updated in place."""
+    """One cycle of Algorithm 1 (see the module notes); ``grid`` and ``memory`` are updated in place.
+
+    The same as :func:`observe` followed, when it asks for one, by :func:`select`.
+    """
+    p = params if params is not None else StepParams()
+    decision = observe(scan, pose, grid, memory, goal, p)
+    return decision if decision is not None else select(grid, memory, pose, goal, p)
+
+
+def observe(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, goal: tuple[float, float],
+            params: StepParams | None = None) -> Decision | None:
+    """The cheap part of a cycle: fold in what the scan shows and decide whether a new selection is due.
+
+    Returns the decision when none is (the goal reached, or the target held), or None when
+    :func:`select` must choose the next target. A caller with a deadline (the mission loop) sends its
+    command first and selects after, in the slack before the next SIP.
+    """
     p = params if params is not None else StepParams()
     goal_xy = np.asarray(goal, dtype=np.float64)
     if not np.array_equal(goal_xy, memory.goal):
         memory.set_goal(goal_xy)
     if p.update_map:
         grid.update(scan, pose, p.laser_mount)
-    margin = p.planner.snap_radius + p.planner.robot_radius + p.planner.plan_resolution
-    grid.ensure_contains(goal_xy[0] - margin, goal_xy[1] - margin, goal_xy[0] + margin, goal_xy[1] + margin)
     robot = np.array(pose[:2], dtype=np.float64)
     if float(np.hypot(*(goal_xy - robot))) <= p.goal_tolerance:
         memory.set_goal(goal_xy)
@@ -138,7 +156,17 @@ def step(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, goal
     memory.goal_seen = seen
     if not (reselect or memory.reselect_due()) and memory.waypoint is not None:
         return Decision(Outcome.WAYPOINT, memory.waypoint, memory.target, memory.path, "held")
-    return _select(grid, memory, robot, goal_xy, p)
+    return None
+
+
+def select(grid: OccupancyGrid, memory: NodeMemory, pose: Pose2D, goal: tuple[float, float],
+           params: StepParams | None = None) -> Decision:
+    """Choose the next target and the waypoint towards it (the expensive part: costmap and planner)."""
+    p = params if params is not None else StepParams()
+    goal_xy = np.asarray(goal, dtype=np.float64)
+    margin = p.planner.snap_radius + p.planner.robot_radius + p.planner.plan_resolution
+    grid.ensure_contains(goal_xy[0] - margin, goal_xy[1] - margin, goal_xy[0] + margin, goal_xy[1] + margin)
+    return _select(grid, memory, np.array(pose[:2], dtype=np.float64), goal_xy, p)
 
 
 def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,

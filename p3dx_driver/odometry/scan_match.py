@@ -25,9 +25,15 @@ from p3dx_driver.odometry.frames import Pose2, compose
 class MatchParams:
     """Matcher settings; defaults for a 0.05 m grid and a 2D indoor laser."""
 
-    #: Gauss-Newton iterations at most, and the step below which it stops.
-    max_iterations: int = 20
-    converged_step: float = 1e-4
+    #: Gauss-Newton iterations at most, and the step (m + m + rad) below which it stops. A millimetre is
+    #: far below the grid's resolution; a tighter test made one match in ten run all 20 iterations, the
+    #: inlier set flickering at the correspondence edge, for no better pose.
+    max_iterations: int = 12
+    converged_step: float = 1e-3
+    #: Match at most this many points, an even stride through the scan: 360 of a 720-beam RPLIDAR scan
+    #: constrain a 2D pose as well as all of them (well beyond the grid's 0.05 m) at half the cost, and the
+    #: match is on the control path.
+    max_points: int = 360
     #: Points farther than this from any mapped obstacle are outliers (m).
     max_correspondence_m: float = 0.25
     #: Accept only if at least this share of the points are inliers, and at least this many.
@@ -134,6 +140,8 @@ def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, gu
           params: MatchParams = MatchParams()) -> MatchResult:
     """Fit laser-frame points to the field, starting from the robot pose ``guess``; returns the robot pose."""
     p = params
+    if len(points_laser) > p.max_points:
+        points_laser = points_laser[:: -(-len(points_laser) // p.max_points)]
     # points in the robot frame, once
     cm, sm = math.cos(laser_mount[2]), math.sin(laser_mount[2])
     q = np.empty_like(points_laser)
