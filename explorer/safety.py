@@ -17,6 +17,11 @@ precedence (the first that fires decides; every override is reported with its re
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
    turn if the front is blocked, for ``escape_s``.
 6. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
+   Slowing down is never ramped here: the firmware's own deceleration does that, and a ramp in the host
+   kept a robot rolling at 0.3 m/s into a wall after the policy had asked it to stop (measured).
+
+The braking envelope is then applied once more, to the command as sent, at the speed the robot really
+moves (SIP), on the arc it will follow.
 
 Departure from GDAE, measured: GDAE judges the *raw* minimum range over +-64 deg, and forces a straight
 squeeze at 0.3 m/s when both sides are within 0.62 m. On a 0.5 m-radius disc path that fires on every door
@@ -69,7 +74,6 @@ class SafetyParams:
     v_max: float = 0.5
     w_max: float = 1.0
     accel_m_s2: float = 0.3  # the firmware's default ramp
-    decel_m_s2: float = 0.6
     rot_accel_rad_s2: float = 2.0
 
 
@@ -135,17 +139,27 @@ class SafetySupervisor:
 
     def filter(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
                pose: Pose2) -> tuple[tuple[float, float], SafetyEvent | None]:
-        """The command to send for the policy's ``action``, and the override event if one fired."""
-        rule, command = self._rules(t, action, state, scan, pose)
+        """The command to send for the policy's ``action``, and the override event if one fired.
+
+        The braking envelope is applied last, to the command as it will be sent and at the speed the robot
+        is really moving (the SIP's), so neither a ramp limit nor a policy that has just asked to stop while
+        the robot still rolls can carry it into a wall.
+        """
+        points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
+        rule, command = self._rules(t, action, state, scan, points, pose)
         command = self._limit(t, command if rule else action)
-        event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), command) if rule else None
+        guarded = self._envelope(command, state, points)
+        if guarded != command and not rule:
+            rule = "braking_envelope"
+        self._last, self._last_t = guarded, t
+        event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
         if event is not None:
             self.events.append(event)
-        return command, event
+        return guarded, event
 
     # ------------------------------------------------------------------ rules
     def _rules(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
-               pose: Pose2) -> tuple[str, tuple[float, float]]:
+               points: np.ndarray, pose: Pose2) -> tuple[str, tuple[float, float]]:
         p = self.p
         self._remember(t, pose)
         if state.estop or not state.motors_enabled:
@@ -166,20 +180,12 @@ class SafetySupervisor:
                 self._queued_turn = None
                 self._manoeuvre = ("contact_turn", until2, cmd2)
                 return "contact_turn", cmd2
-        points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
         v, w = float(action[0]), float(action[1])
-        if v > p.min_forward_m_s:
-            free = self._free(points, v, w)
-            if free + p.robot_radius_m < p.front_min_m:
-                if self._turn_sign == 0.0:
-                    self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
-                return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
-            self._turn_sign = 0.0
-            cap = self._braking_speed(free)
-            if v > cap:
-                return "braking_envelope", (cap, w)
-        else:
-            self._turn_sign = 0.0
+        if v > p.min_forward_m_s and self._free(points, v, w) + p.robot_radius_m < p.front_min_m:
+            if self._turn_sign == 0.0:
+                self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
+            return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
+        self._turn_sign = 0.0
         if self._stuck(t):
             ahead = self._free(points, 0.1, 0.0) + p.robot_radius_m
             cmd = (0.0, p.escape_turn) if ahead < 2 * p.front_min_m else (p.escape_speed, 0.0)
@@ -187,6 +193,15 @@ class SafetySupervisor:
             self._history.clear()
             return "stuck", cmd
         return "", action
+
+    def _envelope(self, command: tuple[float, float], state: RobotState, points: np.ndarray) -> tuple[float, float]:
+        """``command`` with its forward speed capped by the braking envelope on the arc the robot will follow."""
+        v, w = command
+        moving = max(v, state.v)
+        if moving <= self.p.min_forward_m_s:
+            return command
+        cap = self._braking_speed(self._free(points, moving, w))
+        return (min(v, cap), w) if v > cap else command
 
     def _free(self, points: np.ndarray, v: float, w: float) -> float:
         p = self.p
@@ -231,10 +246,9 @@ class SafetySupervisor:
         if self._last_t is not None:
             dt = max(t - self._last_t, 0.0)
             lv, lw = self._last
-            up = abs(v) > abs(lv)
-            dv = (p.accel_m_s2 if up else p.decel_m_s2) * dt
-            v = min(max(v, lv - dv), lv + dv)
+            if abs(v) > abs(lv):  # speeding up is ramped; slowing down never is (the firmware ramps it)
+                dv = p.accel_m_s2 * dt
+                v = min(max(v, lv - dv), lv + dv)
             dw = p.rot_accel_rad_s2 * dt
             w = min(max(w, lw - dw), lw + dw)
-        self._last, self._last_t = (v, w), t
         return v, w

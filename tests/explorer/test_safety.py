@@ -88,7 +88,7 @@ def corridor_scan(half_width: float, end: float = math.inf) -> Scan:
 
 def test_a_door_the_robot_fits_through_is_not_refused() -> None:
     """GDAE's raw 0.62 m rule would stop here (the jambs are 0.45 m off); the swept arc is clear."""
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.4, 0.0), _state(), corridor_scan(0.45), (0, 0, 0))
     assert ev is None and cmd == (0.4, 0.0)
     cmd, ev = s.filter(0.1, (0.4, 1.0), _state(), corridor_scan(0.45), (0, 0, 0))  # but not turning into a jamb
@@ -96,7 +96,7 @@ def test_a_door_the_robot_fits_through_is_not_refused() -> None:
 
 
 def test_wall_on_the_arc_stops_and_turns_toward_the_open_side() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
     scan = open_scan(front=0.4, left=3.0, right=1.0)
     cmd, ev = s.filter(0.1, (0.5, 0.0), _state(), scan, (0, 0, 0))
     assert ev.rule == "front_obstacle" and cmd[0] == 0.0 and cmd[1] > 0  # left has more room
@@ -105,7 +105,7 @@ def test_wall_on_the_arc_stops_and_turns_toward_the_open_side() -> None:
 
 
 def test_the_policy_turning_away_from_a_wall_is_let_through() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
     scan = corridor_scan(2.0, end=0.6)
     cmd, ev = s.filter(0.0, (0.2, 1.0), _state(), scan, (0, 0, 0))  # a tight left arc that clears the wall
     assert ev is None and cmd == (0.2, 1.0)
@@ -114,7 +114,7 @@ def test_the_policy_turning_away_from_a_wall_is_let_through() -> None:
 
 
 def test_braking_envelope_stops_short_of_the_wall() -> None:
-    p = SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100)
+    p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
     s = SafetySupervisor(p)
     cmd, ev = s.filter(0.0, (0.5, 0.0), _state(), corridor_scan(3.0, end=0.9), (0, 0, 0))
     assert ev.rule == "braking_envelope"
@@ -125,7 +125,7 @@ def test_braking_envelope_stops_short_of_the_wall() -> None:
 
 
 def test_contact_backs_off_then_turns() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.5, 0.0), _state(left_stall=True, right_stall=True), open_scan(), (0, 0, 0))
     assert ev.rule == "contact" and cmd[0] < 0
     cmd, ev = s.filter(1.05, (0.5, 0.0), _state(), open_scan(), (0, 0, 0))
@@ -133,7 +133,7 @@ def test_contact_backs_off_then_turns() -> None:
 
 
 def test_stuck_robot_escapes() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, decel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
     rules = [s.filter(k * 0.1, (0.0, 0.0), _state(), open_scan(), (0.01 * (k % 2), 0.0, 0.0))[1] for k in range(400)]
     assert any(e is not None and e.rule == "stuck" for e in rules)
 
@@ -143,3 +143,24 @@ def test_acceleration_is_limited() -> None:
     s.filter(0.0, (0.0, 0.0), _state(), open_scan(), (0, 0, 0))
     cmd, _ = s.filter(0.1, (0.5, 0.0), _state(), open_scan(), (0, 0, 0))
     assert cmd[0] <= 0.03 + 1e-9
+
+
+def test_slowing_down_is_never_ramped() -> None:
+    """A host-side deceleration ramp kept a robot rolling at 0.3 m/s into a wall after the policy had
+    asked to stop; the firmware ramps the stop itself."""
+    s = SafetySupervisor()
+    for k in range(30):  # up to full speed in open space
+        cmd, _ = s.filter(0.1 * k, (0.5, 0.0), _state(v=min(0.5, 0.03 * k)), open_scan(), (0.05 * k, 0, 0))
+    assert cmd[0] == 0.5
+    cmd, _ = s.filter(3.0, (0.0, -1.0), _state(v=0.5), open_scan(), (1.5, 0, 0))
+    assert cmd[0] == 0.0
+
+
+def test_a_robot_still_rolling_is_judged_at_its_real_speed() -> None:
+    """The policy asks to creep, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m off:
+    the envelope is worked out for the real speed, so the creep command is cut to what that allows."""
+    p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
+    s = SafetySupervisor(p)
+    scan = corridor_scan(3.0, end=0.8)
+    cmd, ev = s.filter(0.0, (0.45, 0.0), _state(v=0.5), scan, (0, 0, 0))
+    assert ev is not None and ev.rule == "braking_envelope" and cmd[0] < 0.45
