@@ -279,6 +279,9 @@ class BagLogger:
             raise ConfigError(f"bag format must be 'mcap' or 'ros1', got {fmt!r}")
         if version not in (8, 9):
             raise ConfigError(f"rosbag2 version must be 8 or 9, got {version!r}")
+        if fmt == "ros1" and Path(path).suffix != ".bag":
+            # rosbags' AnyReader and our recovery tell ROS 1 from rosbag2 by the name alone
+            raise ConfigError(f"{path}: a ROS 1 bag's name must end in .bag")
         self.path = Path(path)
         self.fmt = fmt
         self.ros1 = fmt == "ros1"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import signal
+from dataclasses import replace
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -74,7 +75,7 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             vmax: float = typer.Option(0.5, "--vmax", min=0.05, max=0.5, help="Top speed, m/s (the policy's range is 0..0.5)."),
             goal_tolerance: float = typer.Option(0.5, "--goal-tolerance", min=0.1, help="Arrival radius, m."),
             time_limit: float = typer.Option(1200.0, "--time-limit", min=1.0, help="Give up after this much robot time, s."),
-            bag: Path | None = typer.Option(None, "--bag", help="Bag directory (default: REPORT/bag)."),
+            bag: Path | None = typer.Option(None, "--bag", help="Bag path (default: REPORT/bag, or REPORT/bag.bag for ros1)."),
             bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
             report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
             verbose: bool = typer.Option(False, "--verbose", "-v"),
@@ -113,7 +114,8 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                 scanner = open_laser(laser)  # type: ignore[arg-type]
             try:
                 with scanner:
-                    _run(robot, scanner, policy, site, goal, run_dir, bag or run_dir / "bag", bag_format,
+                    default_bag = run_dir / ("bag.bag" if bag_format == "ros1" else "bag")
+                    _run(robot, scanner, policy, site, goal, run_dir, bag or default_bag, bag_format,
                          MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
                                        time_limit_s=time_limit))
             finally:
@@ -191,9 +193,10 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
             logger.map(c.stamp, mission.grid)
             m = mission.memory
             logger.nodes(c.stamp, open_nodes=m.open, visited=m.visited, deleted=m.deleted, target=m.target)
-        if site is not None:
+        if site is not None:  # the emulator's truth is in its world; the bag's map frame is the start frame
             for sample in site.robot.ground_truth[truth_seen:]:
-                logger.ground_truth(sample)
+                x, y, yaw = between(start_truth, (sample.x, sample.y, sample.yaw))
+                logger.ground_truth(replace(sample, x=x, y=y, yaw=yaw))
             truth_seen = len(site.robot.ground_truth)
         line = (f"to goal {math.hypot(goal[0] - c.pose[0], goal[1] - c.pose[1]):6.2f} m | travelled {c.distance_m:6.2f} m"
                 f" | {c.elapsed_s:6.1f} s | waypoint "
@@ -212,7 +215,8 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
         robot.enable_motors(False)
         logger.map(robot.clock.now(), mission.grid)
         for event in (site.robot.collision_events if site is not None else ()):
-            logger.collision(event)
+            x, y, _ = between(start_truth, (event.x, event.y, 0.0))
+            logger.collision(replace(event, x=x, y=y))
     finally:
         signal.signal(signal.SIGINT, previous)
         logger.close()

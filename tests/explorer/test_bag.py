@@ -299,6 +299,8 @@ def test_refuses_existing_path_and_bad_options(tmp_path: Path) -> None:
         BagLogger(tmp_path / "y", fmt="db3")  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         BagLogger(tmp_path / "y", distro="foxy")
+    with pytest.raises(ConfigError, match=r"must end in \.bag"):  # the readers would take it for rosbag2
+        BagLogger(tmp_path / "y", fmt="ros1")
     bag = BagLogger(tmp_path / "z", epoch_offset_ns=0).open()
     with pytest.raises(ConfigError, match="36"):
         bag.odometry(0.0, (0, 0, 0), pose_covariance=(0.0,) * 9)

@@ -203,9 +203,6 @@ def test_lockstep_run_round_the_dead_end_reaches_the_goal_and_its_bag_reads_back
     assert (run / "report.png").stat().st_size > 10_000
 
 
-@pytest.mark.xfail(strict=True, reason="product bug: explorer/cli.py logs the emulator's TruthSamples (and "
-                                       "collision points) in the world frame, but BagLogger stamps them 'map' "
-                                       "(its contract: samples already in the map frame, see truth_in_map)")
 def test_ground_truth_in_the_bag_is_in_the_map_frame(trap_run: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
     run, proc = trap_run
     assert proc.returncode == 0, proc.stderr
@@ -310,9 +307,6 @@ def test_sigkill_mid_run_ros1_bag_recovers_too(trap_yaml: Path, tmp_path: Path) 
     _check_recovered(out, kill_ns)
 
 
-@pytest.mark.xfail(strict=True, reason="product bug: with --bag-format ros1 and no --bag, p3dx-explore writes a "
-                                       "ROS 1 bag named REPORT/bag (no .bag suffix), which rosbags' AnyReader "
-                                       "('Unrecognized storage format') and p3dx-bag-recover (tries MCAP) refuse")
 def test_default_ros1_bag_of_a_run_opens_and_is_recoverable(trap_yaml: Path, tmp_path: Path) -> None:
     from explorer.bag import recover_bag
 
