@@ -1,8 +1,10 @@
 """Mission figures: the whole stack in lockstep on the dev worlds' tasks, IDLE against nearest frontier.
 
 For each task: success, path length, SPL (success weighted by optimal / actual path length), collisions
-(emulator ground truth), our cycle compute (emulated devices excluded), the lockstep real-time factor and
-the time to the first motion command. Prints one JSON object; keys carry their units.
+(emulator ground truth), our cycle compute (emulated devices excluded) both on the control path (SIP in
+to command out: ``cycle_*``) and for the whole cycle with the mapping and planning run after the command
+(``cycle_total_*``), the lockstep real-time factor and the time to the first motion command. Prints one
+JSON object; keys carry their units.
 
 Run: ``python benchmarks/mission.py [--worlds simple_rooms,cave] [--tasks 2] [--strategies idle,nf]``
 (the full set, 4 worlds x 6 tasks x 2 strategies, takes about half an hour on 2 cores).
@@ -54,11 +56,14 @@ def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy) -> dic
     reached = result.success and float(np.hypot(end[0] - task["goal"][0], end[1] - task["goal"][1])) <= 0.75
     spl = task["optimal_m"] / max(true_length, task["optimal_m"]) if reached else 0.0
     c = np.array(result.cycle_compute_s) * 1e3
+    total = np.array(result.cycle_total_s) * 1e3
     return {"task": task["id"], "outcome": result.outcome, "reached": reached, "spl": round(spl, 3),
             "path_m": round(true_length, 2), "optimal_m": task["optimal_m"], "collisions": site.robot.collisions,
             "robot_time_s": round(result.duration_s, 1), "wall_s": round(wall, 1),
             "cycle_median_ms": round(float(np.median(c)), 3) if c.size else None,
             "cycle_p99_ms": round(float(np.percentile(c, 99)), 3) if c.size else None,
+            "cycle_total_median_ms": round(float(np.median(total)), 3) if total.size else None,
+            "cycle_total_p99_ms": round(float(np.percentile(total, 99)), 3) if total.size else None,
             "first_motion_s": result.first_motion_s}
 
 
@@ -85,6 +90,9 @@ def main() -> None:
             "collisions_total": int(sum(r["collisions"] for r in rs)),
             "cycle_median_ms_median": round(float(np.median([r["cycle_median_ms"] for r in rs if r["cycle_median_ms"]])), 3),
             "cycle_p99_ms_worst": round(float(max(cycles)), 3) if cycles else None,
+            "cycle_total_median_ms_median": round(float(np.median([r["cycle_total_median_ms"] for r in rs
+                                                                   if r["cycle_total_median_ms"]])), 3),
+            "cycle_total_p99_ms_worst": round(float(max(r["cycle_total_p99_ms"] or 0.0 for r in rs)), 3),
             "realtime_factor_median": round(float(np.median([r["robot_time_s"] / r["wall_s"] for r in rs if r["wall_s"] > 0])), 1),
             "first_motion_s_max": max((r["first_motion_s"] or 0.0) for r in rs),
         }
