@@ -44,9 +44,12 @@ class MatchParams:
     #: Largest correction accepted relative to the prediction (m, rad).
     max_correction_m: float = 0.5
     max_correction_rad: float = 0.3
-    #: Reject when the information matrix's smallest eigenvalue (after scaling yaw by the scan's extent)
-    #: is below this fraction of the largest: the pose is unconstrained along some direction.
+    #: An eigenvalue of the information matrix (yaw scaled by the scan's extent) below this fraction of the
+    #: largest marks a direction the scan does not constrain: with one such direction (a corridor) the
+    #: match corrects only across it, with two or more it is rejected.
     min_eigen_ratio: float = 0.02
+    #: Standard deviation reported along an unconstrained direction (m).
+    unconstrained_std_m: float = 1.0
     #: Floor on the reported standard deviations (m, rad): the grid's resolution limits what a match knows.
     min_xy_std: float = 0.01
     min_yaw_std: float = 0.005
@@ -181,20 +184,35 @@ def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, gu
         return _reject(guess, f"{n_in} of {len(q)} points match the map", n_in, rms, it)
     if rms > p.max_rms_m:
         return _reject(guess, f"RMS residual {rms:.3f} m too large", n_in, rms, it)
-    dx, dy = pose[0] - guess[0], pose[1] - guess[1]
-    dyaw = abs((pose[2] - guess[2] + math.pi) % (2 * math.pi) - math.pi)
-    if math.hypot(dx, dy) > p.max_correction_m or dyaw > p.max_correction_rad:
-        return _reject(guess, f"correction ({math.hypot(dx, dy):.2f} m, {math.degrees(dyaw):.1f} deg) implausible", n_in, rms, it)
+    # Scaled coordinates u = (x, y, yaw * extent), in which the information matrix compares like with like.
     extent = float(np.sqrt(np.mean(np.sum(q[inl] ** 2, axis=1)))) or 1.0
-    scaled = H * np.array([[1, 1, 1 / extent], [1, 1, 1 / extent], [1 / extent, 1 / extent, 1 / extent**2]])
-    eig = np.linalg.eigvalsh(scaled)
-    if eig[0] < p.min_eigen_ratio * eig[-1]:
+    scale = np.array([1.0, 1.0, 1.0 / extent])
+    eig, vec = np.linalg.eigh(H * np.outer(scale, scale))
+    weak = eig < p.min_eigen_ratio * eig[-1]
+    if weak.sum() > 1:
         return _reject(guess, "geometry leaves the pose unconstrained (e.g. a featureless corridor)", n_in, rms, it)
-    cov = max(rms, p.min_xy_std) ** 2 * np.linalg.inv(H)
+    delta_u = np.array([pose[0] - guess[0], pose[1] - guess[1],
+                        ((pose[2] - guess[2] + math.pi) % (2 * math.pi) - math.pi) * extent])
+    info_u = np.maximum(eig, 1e-12) / max(rms, p.min_xy_std) ** 2
+    if weak.any():
+        # A corridor: the walls fix the pose across it and its heading, not along it. Keep the prediction's
+        # component along the weak direction and report it as unknown there, rather than reject the match
+        # and let the heading drift (measured: 0.55 m off at the end of a 42 m hospital corridor run).
+        v = vec[:, weak][:, 0]
+        delta_u -= float(v @ delta_u) * v
+        info_u[weak] = 1.0 / p.unconstrained_std_m**2
+    delta = delta_u * scale
+    pose = (float(guess[0] + delta[0]), float(guess[1] + delta[1]),
+            float((guess[2] + delta[2] + math.pi) % (2 * math.pi) - math.pi))
+    if math.hypot(delta[0], delta[1]) > p.max_correction_m or abs(delta[2]) > p.max_correction_rad:
+        return _reject(guess, f"correction ({math.hypot(delta[0], delta[1]):.2f} m, {math.degrees(abs(delta[2])):.1f} deg) "
+                              "implausible", n_in, rms, it)
+    cov = (vec / info_u) @ vec.T * np.outer(scale, scale)
     cov[0, 0] = max(cov[0, 0], p.min_xy_std**2)
     cov[1, 1] = max(cov[1, 1], p.min_xy_std**2)
     cov[2, 2] = max(cov[2, 2], p.min_yaw_std**2)
-    return MatchResult(pose, cov, True, "ok", n_in, rms, it)
+    reason = "ok" if not weak.any() else "ok across the corridor only (unconstrained along it)"
+    return MatchResult(pose, cov, True, reason, n_in, rms, it)
 
 
 def _reject(guess: Pose2, reason: str, inliers: int, rms: float, iterations: int) -> MatchResult:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+
 
 import numpy as np
 import pytest
@@ -76,8 +76,9 @@ def test_rejects_a_scan_from_somewhere_else() -> None:
     assert not res.accepted and res.pose == a
 
 
-def test_rejects_a_featureless_corridor() -> None:
-    """Two long parallel walls fix y and yaw but say nothing about x: the match must not invent x."""
+def test_a_featureless_corridor_corrects_across_it_only() -> None:
+    """Two long parallel walls fix y and yaw but say nothing about x: the match must not invent x, but
+    it does correct y and yaw, and reports x as unknown."""
     grid = np.full((60, 800), FREE, dtype=np.int8)
     grid[[10, 49], :] = OCCUPIED
     world = World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
@@ -85,7 +86,10 @@ def test_rejects_a_featureless_corridor() -> None:
     pts = emulator_scan(world, truth)
     field = DistanceField(world.static_map.occupied_mask, 0.05, (0.0, 0.0))
     res = match(field, pts, MOUNT, (20.3, 1.45, 0.02))
-    assert not res.accepted and "unconstrained" in res.reason
+    assert res.accepted and "unconstrained along it" in res.reason, res
+    assert abs(res.pose[0] - 20.3) < 0.01  # x is the prediction's
+    assert abs(res.pose[1] - truth[1]) < 0.02 and abs(res.pose[2]) < 0.005
+    assert res.covariance[0, 0] > 0.5 and res.covariance[1, 1] < 0.01
 
 
 def test_rejects_when_nothing_is_mapped() -> None:
