@@ -11,7 +11,10 @@ dilated by one cell (for cell offset (dx, dy) the distance between squares is at
 therefore jump that far without meeting a wall. Where the bound is 0 (the cell touches a wall) the ray
 takes one exact Amanatides-Woo step to the next cell boundary instead, so a hit is reported at the boundary
 of the first occupied cell the ray enters: the same answer as exact traversal, but with open space crossed
-in a few jumps. Every iteration runs over all still-active rays at once; there is no per-ray Python loop.
+in a few jumps. Every iteration runs over all still-active rays at once, until only a few (long rays down
+corridors) are left: those finish one by one on numpy scalars, by the same float32 operations in the same
+order, because a round of array operations costs the same for 5 rays as for 500. So a ray's range never
+depends on the batch it was cast in.
 
 Conventions: ranges in metres from the ray origin; the hit point is where the ray enters the first
 occupied cell (an origin inside an occupied cell gives 0). Space outside the grid is free. A ray that meets
@@ -21,6 +24,7 @@ nothing within ``max_range`` returns ``miss`` (``+inf`` by default, REP-117's "n
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +40,8 @@ _OUTSIDE = np.float32(-2.0)
 _TINY = 1e-20
 #: Compact the active-ray arrays once this fraction of them has finished.
 _COMPACT_AT = 0.25
+#: Finish the rays one by one (:func:`_finish_ray`) once this few are left.
+_SCALAR_AT = 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,9 +156,9 @@ def cast(
     offset = np.float32(width + 3)
     live = np.ones(ray.size, dtype=bool)
     n_live = ray.size
-    for _ in range(4 * (width + height) + 8):
-        if n_live == 0:
-            break
+    budget = 4 * (width + height) + 8  # iterations; no ray needs more
+    while n_live > _SCALAR_AT and budget > 0:
+        budget -= 1
         # Finished rays keep drifting until the next compaction; ``clip`` keeps their lookups in range.
         c = table.take((iy * row + ix + offset).astype(np.intp), mode="clip")
         stop = live & (c < 0)
@@ -177,7 +183,43 @@ def cast(
             step_x, step_y, edge_x, edge_y = step_x[keep], step_y[keep], edge_x[keep], edge_y[keep]
             live = np.ones(keep.size, dtype=bool)
             n_live = keep.size
+    for k in np.flatnonzero(live):
+        hit_t = _finish_ray(table, width, int(ix[k]), int(iy[k]), t[k], px[k], py[k], dx[k], dy[k],
+                            inv_x[k], inv_y[k], step_x[k], step_y[k], edge_x[k], edge_y[k], t_max, budget)
+        if hit_t is not None:
+            out[ray[k]] = hit_t * np.float32(res)
     return out.reshape(shape)
+
+
+def _finish_ray(table: np.ndarray, width: int, ix: int, iy: int, t: np.float32, px: np.float32,
+                py: np.float32, dx: np.float32, dy: np.float32, inv_x: np.float32, inv_y: np.float32,
+                step_x: np.float32, step_y: np.float32, edge_x: np.float32, edge_y: np.float32,
+                t_max: np.float32, budget: int) -> np.float32 | None:
+    """One ray of :func:`cast`'s loop, continued alone: the same float32 operations in the same order, so
+    a ray ends exactly where the vectorised loop would have ended it.
+
+    The last few rays of a batch (long ones down corridors) would otherwise cost a whole round of array
+    operations per step each; on numpy scalars a step costs a small fraction of that.
+    """
+    sx, sy = int(step_x), int(step_y)
+    row, offset, last = width + 2, width + 3, table.size - 1
+    for _ in range(budget):
+        c = table[min(max(iy * row + ix + offset, 0), last)]
+        if c < 0:
+            return t if c == _OCCUPIED else None
+        if c > 0:
+            t = t + c
+            ix, iy = math.floor(px + t * dx), math.floor(py + t * dy)
+        else:
+            tx = (ix + edge_x) * inv_x
+            ty = (iy + edge_y) * inv_y
+            if tx < ty:
+                t, ix = tx, ix + sx
+            else:
+                t, iy = ty, iy + sy
+        if not t <= t_max:
+            return None
+    return None
 
 
 def cast_reference(

@@ -88,3 +88,17 @@ def test_matches_reference_on_a_real_map() -> None:
     ref = cast_reference(field, xy, angles, 10.0)
     _agree(fast, ref, m.resolution, 10.0)
     assert np.isfinite(fast).mean() > 0.5
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), density=st.floats(0.0, 0.3))
+def test_a_rays_range_does_not_depend_on_its_batch(seed: int, density: float) -> None:
+    """The last few rays of a batch finish on scalars; one ray alone runs only there: bit for bit the same."""
+    rng = np.random.default_rng(seed)
+    mask = rng.random((30, 45)) < density
+    field = RayField.from_mask(mask, 0.1, (-1.0, 0.5))
+    xy = rng.uniform([-1.5, 0.0], [4.0, 4.0], size=(3, 2))
+    angles = rng.uniform(-np.pi, np.pi, size=(3, 60))
+    batch = cast(field, xy, angles, 4.0)
+    alone = [[cast(field, xy[i : i + 1], angles[i, j : j + 1], 4.0)[0, 0] for j in range(60)] for i in range(3)]
+    np.testing.assert_array_equal(batch, alone)
