@@ -11,6 +11,7 @@ What it emulates is listed in firmware_protocol.md, "What the emulator emulates"
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import Enum
@@ -53,6 +54,9 @@ STALL_SAME_CONTACT_S = 1.0
 SLIP_REFERENCE_S = 0.1
 #: The "reset" packet ARIA treats as a controller reset.
 RESET_PACKET_TYPE = 0xFF
+#: Physics-step ends kept for :meth:`ArcosEmulator.pose_track`: at 10 ms per step while the velocity
+#: ramps (longer when steady), over 2.5 s of history, far more than a scanner's batch of beams spans.
+POSE_TRACK_LEN = 256
 
 #: A collision check: (from_xy, to_xy, radius) -> the fraction in [0, 1] of that straight move the robot's
 #: disc can make before contact (1.0: the move is free). The emulator moves that far and stalls if < 1.
@@ -184,6 +188,8 @@ class ArcosEmulator:
         self.baud = config.initial_baud
         self._baud_fallback: tuple[int, float] | None = None  # (old baud, deadline)
         self.true_pose = tuple(float(v) for v in config.start_pose)
+        #: (time, x, y, yaw) at the end of recent physics steps; see :meth:`pose_track`.
+        self._track: deque[tuple[float, float, float, float]] = deque([(now, *self.true_pose)], maxlen=POSE_TRACK_LEN)
         self.odometry = _Odometry()
         self.motion = _Motion()
         self.battery_v = config.battery_v
@@ -281,6 +287,8 @@ class ArcosEmulator:
                 step_end = min(step_end, self._next_sip)
             self._physics(step_end - self._t)
             self._t = step_end
+            if step_end > self._track[-1][0]:
+                self._track.append((step_end, *self.true_pose))
             if self._next_sip is not None and self._t >= self._next_sip - 1e-12:
                 self._emit_sip()
                 self._next_sip += self.config.sip_cycle_s
@@ -294,10 +302,28 @@ class ArcosEmulator:
         if pressed:
             self.motors_enabled = False
 
+    def pose_track(self, since: float) -> tuple[np.ndarray, np.ndarray]:
+        """The true pose at physics-step ends from the last one at or before ``since`` up to now.
+
+        Returns times (K,) and poses (K, 3) (x, y, yaw), K >= 1, the last being the pose now. Within a
+        step the robot drives one arc, so interpolating between these knots (a scanner measuring beams at
+        their own instants) is off the true path by at most a chord's sagitta. Only the last
+        :data:`POSE_TRACK_LEN` steps are kept: earlier times get the oldest pose kept.
+        """
+        knots = [(self._t, *self.true_pose)]
+        for knot in reversed(self._track):
+            if knot[0] < knots[-1][0]:
+                knots.append(knot)
+            if knot[0] <= since:
+                break
+        a = np.array(knots[::-1])
+        return a[:, 0], a[:, 1:]
+
     def rebase_time(self, t: float) -> None:
         """Move the emulator's time base to ``t`` without simulating the gap (a server adopting a real clock)."""
         shift = t - self._t
         self._t = t
+        self._track = deque([(k[0] + shift, *k[1:]) for k in self._track], maxlen=POSE_TRACK_LEN)
         self._last_rx += shift
         if self._next_sip is not None:
             self._next_sip += shift

@@ -15,11 +15,11 @@ message leaves when step AMAX has been measured (step k at turn start + k/ARES o
 starts with the first turn that begins after the MD command. The sensor clock (ms, 24 bit) starts at
 power-up and at RS.
 
-Truth comes from ``range_source(t, angles)`` (see :mod:`p3dx_driver.emulator.rplidar_device`), with
-Gaussian noise and dropouts. A missing return is sent as the model's error code below DMIN: UTM-30LX
-``1`` ("no object in range"), URG-04LX ``0`` ("possibly 22 m"); a target nearer than DMIN as ``2`` (UTM,
-"too near") or ``1`` (URG, low intensity). Over USB the bit rate is moot; ``baud`` only has to match the
-host's setting in lockstep or on a pty.
+Truth comes from ``range_source(t, angles)`` (see :mod:`p3dx_driver.emulator.rplidar_device`), each step
+at the time the mirror passes it, with Gaussian noise and dropouts. A missing return is sent as the
+model's error code below DMIN: UTM-30LX ``1`` ("no object in range"), URG-04LX ``0`` ("possibly 22 m");
+a target nearer than DMIN as ``2`` (UTM, "too near") or ``1`` (URG, low intensity). Over USB the bit
+rate is moot; ``baud`` only has to match the host's setting in lockstep or on a pty.
 """
 
 from __future__ import annotations
@@ -276,8 +276,8 @@ class HokuyoDevice:
             return
         prm = self.params
         steps = req.start + np.arange(req.n_values) * max(req.cluster, 1)
-        t_mid = self._turn_start(turn) + (req.start + req.end) / 2 / prm.ares * self.period
-        r = self.sampler.measure(t_mid, prm.step_angle(steps), 0.0, prm.dmax_mm / 1000.0)
+        t_step = self._turn_start(turn) + steps / prm.ares * self.period  # the mirror reaches each step in turn
+        r = self.sampler.measure(t_step, prm.step_angle(steps), 0.0, prm.dmax_mm / 1000.0)
         mm = np.where(np.isfinite(r), np.round(r * 1000.0), self._no_return).astype(np.int64)
         mm = np.where(np.isfinite(r) & (mm < prm.dmin_mm), self._too_near, mm)
         if req.width == 2:

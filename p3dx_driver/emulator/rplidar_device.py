@@ -22,8 +22,14 @@ about 100 reads per second of fake time rather than one per sample. The configur
 the UART (5 bytes per standard sample, 84 per 32 express samples, 10 bits per byte): a real A1 at
 115200 cannot stream 360 standard samples at 10 Hz, and neither will this one.
 
+Which samples a burst carries is fixed when the burst leaves; their ranges are measured later, in one
+batch, when the host takes the bytes (or once a batch spans ``measure_s``), because a ray cast of a few
+beams costs nearly as much as one of hundreds. Each sample is measured at its own time (sample ``j`` of
+a stream at ``start + j / sample rate``), so batching changes no byte the host can see for a given truth.
+
 Truth comes from ``range_source(t, angles)`` (laser frame, REP-103 CCW radians in [-pi, pi) -> metres,
-+inf for no return). The emulated scanner adds Gaussian noise, drops returns with ``dropout_prob`` (sent as the
++inf for no return; ``t`` is each beam's measurement time, an array like ``angles``, or one time for
+all). The emulated scanner adds Gaussian noise, drops returns with ``dropout_prob`` (sent as the
 protocol's no-return code, distance 0), and sends 0 for anything outside [range_min, range_max] or
 beyond what the wire can carry (16.38 m). The helpers shared with the Hokuyo device live here too.
 """
@@ -40,8 +46,9 @@ import numpy as np
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.rplidar import protocol as rp
 
-#: Truth for an emulated scanner: (time s, beam angles in the laser frame, REP-103 rad) -> metres, +inf = nothing.
-RangeSource = Callable[[float, np.ndarray], np.ndarray]
+#: Truth for an emulated scanner: (time s, one per beam or one for all; beam angles in the laser frame,
+#: REP-103 rad) -> metres, +inf = nothing.
+RangeSource = Callable[[float | np.ndarray, np.ndarray], np.ndarray]
 
 #: Seconds after RESET before the device answers again (and prints its banner).
 RESET_S = 0.002
@@ -64,7 +71,8 @@ class RangeSampler:
     """Truth -> what a scanner measures: Gaussian noise, random dropouts and range limits (seeded).
 
     :meth:`measure` returns metres with ``+inf`` wherever the scanner gets no return; each device turns
-    that into its own wire code.
+    that into its own wire code. Noise and dropouts come from two streams split off ``rng``, so the k-th
+    sample's noise is the same however the samples are batched into calls.
     """
 
     def __init__(self, source: RangeSource, *, noise_std_m: float = 0.0, dropout_prob: float = 0.0,
@@ -74,18 +82,19 @@ class RangeSampler:
         self.source = source
         self.noise_std_m = noise_std_m
         self.dropout_prob = dropout_prob
-        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._noise_rng, self._dropout_rng = (rng if rng is not None else np.random.default_rng(0)).spawn(2)
 
-    def measure(self, t: float, angles: np.ndarray, range_min: float, range_max: float) -> np.ndarray:
+    def measure(self, t: float | np.ndarray, angles: np.ndarray, range_min: float, range_max: float) -> np.ndarray:
+        """Measured metres for beams at ``angles`` taken at time(s) ``t`` (one per beam, or one for all)."""
         truth = np.asarray(self.source(t, angles), dtype=np.float64)
         if truth.shape != np.shape(angles):
             raise ConfigError(f"range_source returned shape {truth.shape} for {np.shape(angles)} angles")
         r = truth.copy()
         if self.noise_std_m > 0:
-            r = r + self.rng.normal(0.0, self.noise_std_m, r.shape)
+            r = r + self._noise_rng.normal(0.0, self.noise_std_m, r.shape)
         ok = np.isfinite(r) & (r >= range_min) & (r <= range_max)
         if self.dropout_prob > 0:
-            ok &= self.rng.random(r.shape) >= self.dropout_prob
+            ok &= self._dropout_rng.random(r.shape) >= self.dropout_prob
         return np.where(ok, r, np.inf)
 
 
@@ -115,6 +124,9 @@ class RplidarConfig:
     :ivar express_samples_per_rev: express-mode samples per revolution (4 kS/s at 10 Hz).
     :ivar baud: UART rate; None = the model's (115200 for A1/A2, 256000 for A3/S1).
     :ivar chunk_s: bytes leave in bursts this often.
+    :ivar measure_s: the longest stretch of samples measured in one batch (one ray cast) when the host
+        does not take the bytes sooner, so that a batch stays within the robot's recent pose history
+        (:meth:`p3dx_driver.emulator.arcos_robot.ArcosEmulator.pose_track`) when the device runs ahead.
     """
 
     model: str = "A1"
@@ -126,6 +138,7 @@ class RplidarConfig:
     seed: int = 0
     baud: int | None = None
     chunk_s: float = 0.01
+    measure_s: float = 0.1
     serial: bytes = b"P3DX-EMU-RPLIDAR"
     health_status: int = rp.HealthStatus.OK
     health_error: int = 0
@@ -141,6 +154,8 @@ class RplidarConfig:
             raise ConfigError("an RPLIDAR serial number is 16 bytes")
         if not 0 < self.chunk_s <= 0.05:
             raise ConfigError(f"chunk_s {self.chunk_s} outside (0, 0.05] s")
+        if not 0 < self.measure_s <= 1.0:
+            raise ConfigError(f"measure_s {self.measure_s} outside (0, 1] s")
         line = self.uart_baud / 10.0  # bytes/s, 8N1
         std = self.scan_rate_hz * self.samples_per_rev * rp.NODE_LEN
         exp = self.scan_rate_hz * self.express_samples_per_rev * rp.CAPSULE_LEN / 32.0
@@ -181,6 +196,9 @@ class RplidarDevice:
         self._stream_t0 = 0.0
         self._next_sample = 0  # index (since the stream began) of the next sample to send
         self._next_chunk = math.inf
+        #: Sent but not yet measured: (first, end) sample index ranges (standard) or capsule index ranges
+        #: (express) of the current mode, in order; :meth:`_measure_pending` turns them into bytes.
+        self._pending: list[tuple[int, int]] = []
         self._boot_at: float | None = None
         self._stalled = False
         self.requests_received = 0
@@ -211,8 +229,11 @@ class RplidarDevice:
 
     @property
     def samples_per_s(self) -> float:
-        n = self.config.express_samples_per_rev if self.mode == "express" else self.config.samples_per_rev
-        return self.config.scan_rate_hz * n
+        return self.config.scan_rate_hz * self._samples_per_rev
+
+    @property
+    def _samples_per_rev(self) -> int:
+        return self.config.express_samples_per_rev if self.mode == "express" else self.config.samples_per_rev
 
     # ------------------------------------------------------------------ fault controls (tests)
     def stop_streaming(self) -> None:
@@ -226,6 +247,7 @@ class RplidarDevice:
 
     def power_cycle(self) -> None:
         """Power lost and back (a replugged USB cable): idle, motor commands forgotten, nothing pending."""
+        self._pending.clear()
         self._idle()
         self.motor_pwm = self.motor_rpm = None
         self._boot_at = None
@@ -241,6 +263,7 @@ class RplidarDevice:
     # ------------------------------------------------------------------ ByteDevice
     def receive(self, data: bytes, now: float) -> None:
         self.advance(now)
+        self._measure_pending()  # answers queue behind the samples already sent
         if self._stalled:
             return
         for request in self._decoder.feed(data):
@@ -248,6 +271,7 @@ class RplidarDevice:
             self._handle(request)
 
     def take_output(self) -> bytes:
+        self._measure_pending()
         out = bytes(self._out)
         self._out.clear()
         return out
@@ -274,6 +298,7 @@ class RplidarDevice:
         self._t = max(self._t, now)
 
     def rebase_time(self, t: float) -> None:
+        self._measure_pending()  # on the old time base, where those samples were taken
         shift = t - self._t
         self._t = t
         self._stream_t0 += shift
@@ -346,6 +371,7 @@ class RplidarDevice:
         self._next_chunk = self._t + self.config.chunk_s
 
     def _idle(self) -> None:
+        self._measure_pending()  # the pending samples belong to the mode being left
         self.mode = None
         self._next_chunk = math.inf
 
@@ -359,44 +385,56 @@ class RplidarDevice:
         first, self._next_sample = self._next_sample, max(self._next_sample, measured)
         if self._next_sample <= first or self._stalled or not self.motor_running:
             return  # nothing new, or lost: a hung scanner or a stopped motor sends nothing
-        if self.mode == "scan":
-            self._out += self._nodes(first, self._next_sample, tc)
-        else:
-            self._out += self._capsules(first // 32, self._next_sample // 32, tc)
+        end, n = self._next_sample, self._samples_per_rev
+        self._pending.append((first, end) if self.mode == "scan" else (first // 32, end // 32))
+        self.revolutions_sent += -(-end // n) - -(-first // n)  # sample indices in [first, end) that start one
+        oldest = self._pending[0][0] * (1 if self.mode == "scan" else 32)
+        if tc - (self._stream_t0 + oldest / sps) >= self.config.measure_s - 1e-9:
+            self._measure_pending()
+
+    def _measure_pending(self) -> None:
+        """Measure the samples already sent, in one batch, and append their bytes."""
+        if not self._pending:
+            return
+        idx = np.concatenate([np.arange(a, b, dtype=np.int64) for a, b in self._pending])
+        self._pending.clear()
+        self._out += self._nodes(idx) if self.mode == "scan" else self._capsules(idx)
 
     def _angle_q6(self, j: np.ndarray, n: int) -> np.ndarray:
         """Raw (clockwise) angle of sample index ``j``, degrees x 64, in [0, 360 x 64)."""
         return np.round((j % n) * (360.0 * 64.0 / n)).astype(np.int64) % (360 * 64)
 
-    def _measure_mm(self, t: float, raw_deg: np.ndarray, limit_mm: int) -> np.ndarray:
-        """Millimetres the scanner reports at raw angles (0 = no return)."""
+    def _measure_mm(self, t: np.ndarray, raw_deg: np.ndarray, limit_mm: int) -> np.ndarray:
+        """Millimetres the scanner reports at raw angles measured at times ``t`` (0 = no return)."""
         lim = self.config.limits
         theta = np.mod(math.pi - np.radians(raw_deg), 2 * math.pi) - math.pi  # REP-103, in [-pi, pi)
         r = self.sampler.measure(t, theta, lim.range_min, lim.range_max)
         mm = np.where(np.isfinite(r), np.round(r * 1000.0), 0.0)
         return np.where(mm < limit_mm, mm, 0.0)
 
-    def _nodes(self, first: int, end: int, t: float) -> bytes:
+    def _sample_time(self, j: np.ndarray) -> np.ndarray:
+        """When sample ``j`` (index since the stream began) is measured."""
+        return self._stream_t0 + j / self.samples_per_s
+
+    def _nodes(self, j: np.ndarray) -> bytes:
+        """Standard nodes for sample indices ``j``."""
         n = self.config.samples_per_rev
-        j = np.arange(first, end, dtype=np.int64)
         a = self._angle_q6(j, n)
-        mm = self._measure_mm(t, a / 64.0, 1 << 14)
+        mm = self._measure_mm(self._sample_time(j), a / 64.0, 1 << 14)
         start = (j % n) == 0
-        self.revolutions_sent += int(start.sum())
         return rp.encode_nodes(start, np.where(mm > 0, NODE_QUALITY, 0), a, (mm * 4).astype(np.int64))
 
-    def _capsules(self, c0: int, c1: int, t: float) -> bytes:
+    def _capsules(self, caps: np.ndarray) -> bytes:
+        """Express capsules for capsule indices ``caps``."""
         n = self.config.express_samples_per_rev
-        starts = self._angle_q6(np.arange(c0, c1 + 1, dtype=np.int64) * 32, n)
+        starts = self._angle_q6(caps * 32, n)
+        following = self._angle_q6((caps + 1) * 32, n)
         i = np.arange(32)
-        out = bytearray()
-        for k, c in enumerate(range(c0, c1)):
-            # The angles a client decodes (SDK rule: start + i * delta / 32, offsets 0), so truth is exact.
-            a0 = starts[k] / 64.0
-            delta = (starts[k + 1] / 64.0 - a0) % 360.0
-            raw = (a0 + i * delta / 32.0) % 360.0
-            mm = self._measure_mm(t, raw, 1 << 14)
-            self.revolutions_sent += int(np.count_nonzero(((np.arange(32) + 32 * c) % n) == 0))
-            cap = rp.Capsule(int(starts[k]), c == 0, (mm.astype(np.int64) << 2), np.zeros(32, dtype=np.int64))
-            out += cap.encode()
-        return bytes(out)
+        # The angles a client decodes (SDK rule: start + i * delta / 32, offsets 0), so truth is exact.
+        a0 = starts / 64.0
+        delta = (following / 64.0 - a0) % 360.0
+        raw = (a0[:, None] + i[None, :] * delta[:, None] / 32.0) % 360.0
+        mm = self._measure_mm(self._sample_time(caps[:, None] * 32 + i[None, :]), raw, 1 << 14).astype(np.int64)
+        zeros = np.zeros(32, dtype=np.int64)
+        return b"".join(rp.Capsule(int(s), int(c) == 0, mm[k] << 2, zeros).encode()
+                        for k, (s, c) in enumerate(zip(starts, caps)))

@@ -2,19 +2,25 @@
 
 A :class:`Site` joins the ARCOS emulator and the world model on one timeline. The robot's disc is
 swept against the world at the robot's own time, so it stops at contact and stalls, never tunnelling
-through a thin wall; an emulated scanner asks :meth:`Site.laser_ranges` for the truth at the moment
+through a thin wall; an emulated scanner asks a :meth:`Site.laser_source` for the truth at the moment
 of each beam. Both run unchanged under lockstep and under the real-time servers.
+
+A scanner measures in batches (a burst of beams per ray cast, because one cast of many beams costs
+hardly more than one of a few), each beam at its own instant, so each beam's pose is interpolated
+along the robot's recent physics steps (:meth:`ArcosEmulator.pose_track`) and walkers are placed where
+they were at that beam.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
 from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig
+from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
+from p3dx_driver.params import RobotParams
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.world import World
 
@@ -47,17 +53,55 @@ class Site:
             return 0.0 if bool(world.collides(b, radius)) else 1.0
         return float(world.sweep(a, b, radius))
 
-    def laser_source(self, max_range: float) -> Callable[[float, np.ndarray], np.ndarray]:
-        """A range source for an emulated scanner of range ``max_range`` mounted on this robot."""
-        return lambda t, angles: self.laser_ranges(t, angles, max_range)
+    def laser_source(self, max_range: float) -> RangeSource:
+        """A range source for an emulated scanner of range ``max_range`` mounted on this robot.
+
+        It takes every beam's own measurement time (or one time for all) and sees each beam from the laser
+        pose at that time, interpolated between the robot's physics steps.
+        """
+
+        def ranges(t: float | np.ndarray, angles: np.ndarray) -> np.ndarray:
+            angles = np.asarray(angles, dtype=np.float64)
+            times = np.broadcast_to(np.asarray(t, dtype=np.float64), angles.shape).ravel()
+            if times.size == 0:
+                return np.zeros(angles.shape)
+            if self.robot.now < times.max():
+                self.robot.advance(float(times.max()))
+            now = self.robot.now
+            poses = laser_poses(interpolate_poses(times, *self.robot.pose_track(float(times.min()))),
+                                self.robot.params)
+            out = self.world_at(now).beam_ranges(poses[:, :2], poses[:, 2] + angles.ravel(), max_range,
+                                                 dt=times - now)
+            return out.astype(np.float64).reshape(angles.shape)
+
+        return ranges
 
     def laser_ranges(self, t: float, angles: np.ndarray, max_range: float) -> np.ndarray:
-        """True ranges (m, +inf for no return within ``max_range``) for beams at ``angles`` in the laser frame."""
+        """True ranges (m, +inf for no return within ``max_range``) for beams at ``angles`` in the laser frame,
+        all from the laser pose at ``t`` (or now, if the robot is already past ``t``)."""
         if self.robot.now < t:
             self.robot.advance(t)
-        x, y, yaw = self.robot.true_pose
-        p = self.robot.params
-        c, s = np.cos(yaw), np.sin(yaw)
-        pose = np.array([x + c * p.laser_x_m - s * p.laser_y_m, y + s * p.laser_x_m + c * p.laser_y_m,
-                         float(wrap_angle(yaw + p.laser_th_rad))])
-        return self.world_at(t).ranges(pose, np.asarray(angles, dtype=np.float64), max_range).astype(np.float64)
+        return self.world_at(t).ranges(self._laser_pose(), np.asarray(angles, dtype=np.float64),
+                                       max_range).astype(np.float64)
+
+    def _laser_pose(self) -> np.ndarray:
+        """The laser's true pose (x, y, yaw) in the world now."""
+        return laser_poses(np.array([self.robot.true_pose]), self.robot.params)[0]
+
+
+def laser_poses(robot_poses: np.ndarray, params: RobotParams) -> np.ndarray:
+    """World poses (N, 3) of the laser mounted per ``params`` on a robot at ``robot_poses`` (N, 3)."""
+    x, y, yaw = robot_poses.T
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([x + c * params.laser_x_m - s * params.laser_y_m, y + s * params.laser_x_m + c * params.laser_y_m,
+                     wrap_angle(yaw + params.laser_th_rad)], axis=1)
+
+
+def interpolate_poses(t: np.ndarray, knot_t: np.ndarray, knot_pose: np.ndarray) -> np.ndarray:
+    """Poses (N, 3) at times ``t`` (N,), linear between knots (K,) / (K, 3) with increasing times.
+
+    Yaw turns the short way between neighbouring knots; times outside the knots get the end poses.
+    """
+    yaw = np.unwrap(knot_pose[:, 2])
+    return np.stack([np.interp(t, knot_t, knot_pose[:, 0]), np.interp(t, knot_t, knot_pose[:, 1]),
+                     wrap_angle(np.interp(t, knot_t, yaw))], axis=1)

@@ -51,19 +51,27 @@ class Person:
             raise ValueError("speed must be >= 0 and radius > 0")
         path.setflags(write=False)
         object.__setattr__(self, "path", path)
+        # the path's arc lengths, asked for at every physics step and beam batch
+        seg = np.hypot(*np.diff(path, axis=0).T)
+        object.__setattr__(self, "_seg", np.where(seg > 0, seg, np.inf))  # a repeated waypoint: f = 0
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(seg)]))
+        object.__setattr__(self, "_length", float(seg.sum()))
 
-    def position(self, t: float) -> np.ndarray:
-        """Centre (x, y) in metres at world time ``t`` (s)."""
-        seg = np.hypot(*np.diff(self.path, axis=0).T)
-        length = float(seg.sum())
+    def position(self, t: float | np.ndarray) -> np.ndarray:
+        """Centre (x, y) in metres at world time(s) ``t`` (s): shape (2,) for a scalar, (..., 2) for an array.
+
+        Vectorised over time so a scanner whose beams are measured at different instants sees the walker
+        where it was at each beam.
+        """
+        t = np.asarray(t, dtype=np.float64)
+        length = self._length
         if length == 0:
-            return self.path[0].copy()
+            return np.broadcast_to(self.path[0], t.shape + (2,)).copy()
         s = (self.phase + self.speed * t) % (2 * length)
-        s = 2 * length - s if s > length else s
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        k = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
-        f = (s - cum[k]) / seg[k] if seg[k] > 0 else 0.0
-        return self.path[k] + f * (self.path[k + 1] - self.path[k])
+        s = np.where(s > length, 2 * length - s, s)
+        k = np.minimum(np.searchsorted(self._cum, s, side="right") - 1, len(self._seg) - 1)
+        f = (s - self._cum[k]) / self._seg[k]
+        return self.path[k] + f[..., None] * (self.path[k + 1] - self.path[k])
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +136,31 @@ class World:
             closer = (t_disc <= max_range) & ((t_disc < out) | (out == np.float32(miss)))
             out = np.where(closer, t_disc.astype(np.float32), out)
         return out[0] if single else out
+
+    def beam_ranges(
+        self,
+        origins_xy: np.ndarray,
+        theta: np.ndarray,
+        max_range: float,
+        *,
+        dt: np.ndarray | None = None,
+        miss: float = np.inf,
+    ) -> np.ndarray:
+        """Ranges (m, float32, (N,)) of single beams, each from its own origin (N, 2) along world angle ``theta`` (N,).
+
+        For a scanner that sweeps while the robot moves: every beam has its own pose, and ``dt`` (N,), the
+        seconds after this snapshot at which it is measured, places the people where they are at that beam.
+        """
+        origins = np.asarray(origins_xy, dtype=np.float64).reshape(-1, 2)
+        th = np.asarray(theta, dtype=np.float64).reshape(-1, 1)
+        out = cast(self.field, origins, th, max_range, miss=miss)
+        if self.people:
+            at = self.time + (np.zeros(len(origins)) if dt is None else np.asarray(dt, dtype=np.float64).ravel())
+            centres = np.stack([p.position(at) for p in self.people], axis=1)  # (N, K, 2)
+            t_disc = _ray_disc_hits(origins, th, centres, self.people_radius)
+            closer = (t_disc <= max_range) & ((t_disc < out) | (out == np.float32(miss)))
+            out = np.where(closer, t_disc.astype(np.float32), out)
+        return out[:, 0]
 
     def collides(self, xy: np.ndarray, radius: float, *, dynamic: bool = True) -> np.ndarray:
         """Bool (...,): does a disc of ``radius`` (m) centred at ``xy`` (..., 2) touch a wall or a person.
@@ -215,9 +248,12 @@ def _disc_hits_cells(grid: OccupancyMap, field: RayField, xy: np.ndarray, radius
 
 
 def _ray_disc_hits(origins: np.ndarray, theta: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """(N, B) distance along each ray to the first disc it meets (0 if it starts inside one), else inf."""
+    """(N, B) distance along each ray to the first disc it meets (0 if it starts inside one), else inf.
+
+    ``centres`` is (K, 2), the same discs for every origin, or (N, K, 2), where they are per origin.
+    """
     d = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # (N, B, 2)
-    m = origins[:, None, :] - centres[None, :, :]  # (N, K, 2)
+    m = origins[:, None, :] - centres  # (N, K, 2)
     b = np.einsum("nbi,nki->nbk", d, m)
     c = (m**2).sum(-1)[:, None, :] - radii[None, None, :] ** 2  # (N, 1, K)
     disc = b * b - c
