@@ -459,8 +459,8 @@ class ArcosEmulator:
             if m.heading_target is not None:
                 err = float(wrap_angle(m.heading_target - self.odometry.th))
                 w = math.copysign(min(lim.max_rotvel_rad_s, math.sqrt(2 * lim.rot_decel_rad_s2 * abs(err))), err)
-        return (float(np.clip(v, -lim.max_vel_m_s, lim.max_vel_m_s)),
-                float(np.clip(w, -lim.max_rotvel_rad_s, lim.max_rotvel_rad_s)))
+        return (float(min(max(v, -lim.max_vel_m_s), lim.max_vel_m_s)),
+                float(min(max(w, -lim.max_rotvel_rad_s), lim.max_rotvel_rad_s)))
 
     def _steady(self) -> bool:
         """True when the robot is at its target velocity and nothing time-dependent is pending."""

@@ -13,6 +13,7 @@ they were at that beam.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -23,6 +24,10 @@ from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.world import World
+
+#: Slack (m) on the free-move shortcut, far above float rounding, so it never clears a move the sweep
+#: would call a touch.
+_CLEAR_MARGIN_M = 1e-6
 
 
 class Site:
@@ -47,11 +52,16 @@ class Site:
 
     def _free_fraction(self, start: tuple[float, float], end: tuple[float, float], radius: float) -> float:
         world = self.world_at(self.robot.now)
+        reach = radius + math.hypot(end[0] - start[0], end[1] - start[1])
+        if world.clearance_at(*start) > reach + _CLEAR_MARGIN_M:
+            return 1.0  # nothing within reach of any point of the move: what the sweep would say, unsampled
         a, b = np.asarray(start), np.asarray(end)
-        if bool(world.collides(a, radius)):
+        free = float(world.sweep(a, b, radius))
+        if free == 0.0 and bool(world.collides(a, radius)):
             # Already in contact (a walker ran into us): allow moves that end clear, refuse the rest.
+            # (A sweep from a clear start is never 0 unless the first step is blocked, so only then ask.)
             return 0.0 if bool(world.collides(b, radius)) else 1.0
-        return float(world.sweep(a, b, radius))
+        return free
 
     def laser_source(self, max_range: float) -> RangeSource:
         """A range source for an emulated scanner of range ``max_range`` mounted on this robot.

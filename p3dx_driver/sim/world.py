@@ -198,6 +198,25 @@ class World:
         fraction[blocked[:, 0]] = 0.0
         return fraction.reshape(a.shape[:-1])
 
+    def clearance_at(self, x: float, y: float, *, dynamic: bool = True) -> float:
+        """A lower bound (m) on the distance from the point (x, y) to any wall (and person): the ray field's
+        bound for the point's cell, -inf outside the grid (no bound is stored there).
+
+        Scalar, for the one question a robot asks every physics step: a move shorter than this minus the
+        disc's radius cannot touch anything, so it needs no :meth:`sweep`.
+        """
+        grid = self.static_map
+        ix = math.floor((x - grid.origin[0]) / grid.resolution)  # OccupancyMap.world_to_cell's arithmetic
+        iy = math.floor((y - grid.origin[1]) / grid.resolution)
+        h, w = grid.shape
+        if not (0 <= ix < w and 0 <= iy < h):
+            return -math.inf
+        bound = float(self.field.clearance[iy, ix]) * grid.resolution
+        if dynamic and self.people:
+            gap = np.hypot(*(self.people_xy - (x, y)).T) - self.people_radius
+            bound = min(bound, float(gap.min()))
+        return bound
+
     def traversable(self, radius: float) -> np.ndarray:
         """Bool (H, W): cells whose centre a disc of ``radius`` (m) can occupy without touching a wall."""
         return centre_clearance(self.static_map.occupied_mask) * self.static_map.resolution > radius

@@ -97,3 +97,22 @@ def test_collides_is_exact_at_square_corners() -> None:
     d = 0.1
     outside = corner + d / np.sqrt(2) * np.array([1.0, 1.0])
     assert world.collides(outside, d + 1e-6) and not world.collides(outside, d - 1e-6)
+
+
+def test_clearance_bound_never_clears_a_blocked_move() -> None:
+    world = generate_world(1)
+    rng = np.random.default_rng(3)
+    grid = world.static_map
+    lo, hi = grid.cell_to_world(np.array([0, 0])), grid.cell_to_world(np.array(grid.shape))
+    cleared = 0
+    for _ in range(400):
+        a = rng.uniform(lo, hi)
+        b = a + rng.normal(0.0, 0.3, 2)
+        reach = 0.26 + float(np.hypot(*(b - a)))
+        if world.clearance_at(*a) > reach:
+            cleared += 1
+            assert float(world.sweep(a, b, 0.26)) == 1.0
+    assert cleared > 40  # and it does clear moves in open space
+    assert world.clearance_at(-100.0, 0.0) == -np.inf  # off the grid: no bound
+    walker = world.people[0]
+    assert world.clearance_at(*walker.position(world.time)) < 0  # inside a person
