@@ -136,8 +136,8 @@ class Localiser:
         """The work no command waits for: fold the queued scans into the map and rebuild the matcher's
         distance field when it is ``field_refresh_s`` old or the robot nears its edge.
 
-        The mission calls this after sending the cycle's command, in the slack before the next SIP; the
-        next scan is then matched against a field that holds this one.
+        The mission calls this after sending the cycle's command, in the slack before the next SIP, so
+        the map the global layer sees next cycle is one scan old at most.
         """
         for scan, at in self._pending:
             self.grid.update(scan, at, self.laser_mount)

@@ -210,10 +210,10 @@ class Mission:
         return rec
 
     def _action(self, scan: Scan, pose: Pose2, prev_action: np.ndarray) -> tuple[float, float]:
-        """The policy's action toward the current waypoint (the goal until the first selection).
+        """The policy's action toward the current waypoint.
 
         With no usable target (every plan failed this time) the robot turns in place and looks, as GDAE
-        does; before the first selection it waits.
+        does; before the first selection (the first scan's cycle) it waits.
         """
         d = self.last_decision
         if d is None:

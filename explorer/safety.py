@@ -4,8 +4,9 @@ It is independent of the policy and knows nothing of how the action was chosen. 
 precedence (the first that fires decides; every override is reported with its reason):
 
 1. **E-stop** (SIP FLAGS bit 5) or motors disabled by the robot: command zero.
-2. **Contact** (a stall or bumper bit in the SIP): back off straight for ``contact_backoff_s``, then turn
-   away for ``contact_turn_s``.
+2. **Contact** (a stall or bumper bit in the SIP): move straight away from it for ``contact_backoff_s``
+   (back for a front bumper or a stall while going forward, forward for a rear bumper or a stall while
+   reversing), then turn away for ``contact_turn_s``.
 3. **Front obstacle** (GDAE's ``min_in`` 0.62 m): when the policy asks to move forward but a return lies
    closer than ``front_min_m`` *on the arc the command would sweep*, stop and turn in place (toward the
    policy's own turn when it asks for one, else toward the side with more room), the direction latched
@@ -59,7 +60,7 @@ class SafetyParams:
     arc_horizon_m: float = 1.5  # how far along the commanded arc returns are looked for
     arc_step_m: float = 0.02
     turn_speed: float = 1.0  # rad/s, GDAE's recovery turn
-    min_forward_m_s: float = 0.02  # slower than this is "turning in place": no arc to check
+    min_forward_m_s: float = 0.02  # slower is "turning in place": the front rule leaves it be (the envelope caps it)
     contact_backoff_s: float = 1.0
     contact_backoff_speed: float = 0.1
     contact_turn_s: float = 1.0
@@ -99,8 +100,9 @@ def free_arc_length(points: np.ndarray, v: float, w: float, radius: float, horiz
     """How far (m of travel) the robot can follow the arc of ``(v, w)``, v > 0, before a disc of ``radius``
     around its centre reaches a point of ``points`` (robot frame); ``horizon`` if nothing is met.
 
-    A point already closer than ``radius`` shrinks the disc to its present distance, so passing a wall
-    closely stays allowed while turning into it is not. Pure; the arc is sampled every ``step``.
+    When something is already closer than ``radius`` the disc shrinks to that distance for every point,
+    so passing a wall closely stays allowed while getting any closer to anything is not. Pure; the arc is
+    sampled every ``step``.
     """
     if points.size == 0:
         return horizon
@@ -109,7 +111,7 @@ def free_arc_length(points: np.ndarray, v: float, w: float, radius: float, horiz
     pts, d_now = points[near], d_now[near]
     if pts.size == 0:
         return horizon
-    r_eff = np.minimum(radius, d_now - 1e-3)
+    r_eff = min(radius, float(d_now.min()) - 1e-3)
     s = np.arange(step, horizon + 1e-9, step)
     k = w / v
     if abs(k) < 1e-6:
@@ -117,7 +119,7 @@ def free_arc_length(points: np.ndarray, v: float, w: float, radius: float, horiz
     else:
         cx, cy = np.sin(k * s) / k, (1.0 - np.cos(k * s)) / k
     d = np.hypot(pts[None, :, 0] - cx[:, None], pts[None, :, 1] - cy[:, None])
-    hit = np.any(d < r_eff[None, :], axis=1)
+    hit = np.any(d < r_eff, axis=1)
     if not hit.any():
         return horizon
     return float(s[int(np.argmax(hit))] - step)
@@ -167,7 +169,10 @@ class SafetySupervisor:
             return ("estop" if state.estop else "motors_disabled"), (0.0, 0.0)
         if state.stalled or state.bumped:
             side = self._open_side(scan)
-            self._manoeuvre = ("contact_backoff", t + p.contact_backoff_s, (-p.contact_backoff_speed, 0.0))
+            # Away from what was touched: a rear bumper, or a stall while reversing, means forward.
+            away = 1.0 if state.rear_bumpers and not state.front_bumpers else \
+                -1.0 if state.front_bumpers or self._last[0] >= 0 else 1.0
+            self._manoeuvre = ("contact_backoff", t + p.contact_backoff_s, (away * p.contact_backoff_speed, 0.0))
             self._queued_turn = (t + p.contact_backoff_s + p.contact_turn_s, (0.0, side * p.turn_speed))
             return "contact", self._manoeuvre[2]
         if self._manoeuvre is not None:
@@ -195,13 +200,19 @@ class SafetySupervisor:
         return "", action
 
     def _envelope(self, command: tuple[float, float], state: RobotState, points: np.ndarray) -> tuple[float, float]:
-        """``command`` with its forward speed capped by the braking envelope on the arc the robot will follow."""
+        """``command`` with its speed capped by the braking envelope on the arc the robot will follow.
+
+        Reversing is judged the same way on the mirrored scan: moving back at (v, w) is moving forward at
+        (-v, -w) with ahead and behind swapped.
+        """
         v, w = command
-        moving = max(v, state.v)
-        if moving <= self.p.min_forward_m_s:
+        sign = 1.0 if v > 0 or (v == 0 and state.v >= 0) else -1.0
+        moving = max(sign * v, sign * state.v)
+        if moving <= 0:
             return command
-        cap = self._braking_speed(self._free(points, moving, w))
-        return (min(v, cap), w) if v > cap else command
+        pts = points if sign > 0 else points * np.array([-1.0, 1.0])
+        cap = self._braking_speed(self._free(pts, moving, sign * w))
+        return (sign * cap, w) if sign * v > cap else command
 
     def _free(self, points: np.ndarray, v: float, w: float) -> float:
         p = self.p
@@ -246,6 +257,8 @@ class SafetySupervisor:
         if self._last_t is not None:
             dt = max(t - self._last_t, 0.0)
             lv, lw = self._last
+            if v * lv < 0:
+                lv = 0.0  # a reversal stops first, at once, and then ramps up the other way
             if abs(v) > abs(lv):  # speeding up is ramped; slowing down never is (the firmware ramps it)
                 dv = p.accel_m_s2 * dt
                 v = min(max(v, lv - dv), lv + dv)

@@ -48,8 +48,9 @@ class MatchParams:
     #: largest marks a direction the scan does not constrain: with one such direction (a corridor) the
     #: match corrects only across it, with two or more it is rejected.
     min_eigen_ratio: float = 0.02
-    #: Standard deviation reported along an unconstrained direction (m).
-    unconstrained_std_m: float = 1.0
+    #: Standard deviation reported along an unconstrained direction (m): large enough that the EKF takes
+    #: no information from it (a smaller one, repeated at 10 Hz, would make it overconfident there).
+    unconstrained_std_m: float = 100.0
     #: Floor on the reported standard deviations (m, rad): the grid's resolution limits what a match knows.
     min_xy_std: float = 0.01
     min_yaw_std: float = 0.005
@@ -194,6 +195,8 @@ def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, gu
     delta_u = np.array([pose[0] - guess[0], pose[1] - guess[1],
                         ((pose[2] - guess[2] + math.pi) % (2 * math.pi) - math.pi) * extent])
     info_u = np.maximum(eig, 1e-12) / max(rms, p.min_xy_std) ** 2
+    if weak.any() and abs(float(vec[:, weak][:, 0] @ delta_u)) > 2 * p.max_correction_m:
+        return _reject(guess, "slid along the unconstrained direction", n_in, rms, it)
     if weak.any():
         # A corridor: the walls fix the pose across it and its heading, not along it. Keep the prediction's
         # component along the weak direction and report it as unknown there, rather than reject the match

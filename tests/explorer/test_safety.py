@@ -164,3 +164,42 @@ def test_a_robot_still_rolling_is_judged_at_its_real_speed() -> None:
     scan = corridor_scan(3.0, end=0.8)
     cmd, ev = s.filter(0.0, (0.45, 0.0), _state(v=0.5), scan, (0, 0, 0))
     assert ev is not None and ev.rule == "braking_envelope" and cmd[0] < 0.45
+
+
+def test_driving_along_a_wall_already_close_is_allowed() -> None:
+    """A wall 0.28 m from the centre (inside the 0.30 m clearance disc): going on beside it is fine,
+    veering into it is not."""
+    a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    with np.errstate(divide="ignore"):
+        r = np.where(np.sin(a) < -1e-9, 0.28 / np.abs(np.sin(a)), np.inf)  # a wall on the right only
+    scan = Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    cmd, ev = s.filter(0.0, (0.3, 0.0), _state(v=0.3), scan, (0, 0, 0))
+    assert ev is None and cmd == (0.3, 0.0)
+    cmd, ev = s.filter(0.1, (0.3, -0.5), _state(v=0.3), scan, (0, 0, 0))
+    assert ev is not None and cmd[0] < 0.3
+
+
+def test_contact_while_rolling_forward_never_pushes_on() -> None:
+    s = SafetySupervisor()
+    for k in range(3):
+        s.filter(0.1 * k, (0.5, 0.0), _state(v=0.03 * k), open_scan(), (0, 0, 0))
+    cmd, ev = s.filter(0.3, (0.5, 0.0), _state(v=0.06, front_bumpers=1), open_scan(), (0, 0, 0))
+    assert ev.rule == "contact" and cmd[0] <= 0.0
+
+
+def test_rear_bump_moves_forward_not_back() -> None:
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    cmd, ev = s.filter(0.0, (0.0, 0.0), _state(rear_bumpers=1), open_scan(), (0, 0, 0))
+    assert ev.rule == "contact" and cmd[0] > 0
+
+
+def test_reversing_toward_a_wall_is_braked_too() -> None:
+    """Backing up is judged on the mirrored scan: a wall 0.4 m behind caps the reverse speed."""
+    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    with np.errstate(divide="ignore"):
+        r = np.where(np.cos(a) < -1e-9, 0.4 / np.abs(np.cos(a)), np.inf)
+    scan = Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
+    cmd, ev = s.filter(0.0, (-0.3, 0.0), _state(), scan, (0, 0, 0))
+    assert ev is not None and -0.3 < cmd[0] <= 0.0

@@ -89,7 +89,7 @@ def test_a_featureless_corridor_corrects_across_it_only() -> None:
     assert res.accepted and "unconstrained along it" in res.reason, res
     assert abs(res.pose[0] - 20.3) < 0.01  # x is the prediction's
     assert abs(res.pose[1] - truth[1]) < 0.02 and abs(res.pose[2]) < 0.005
-    assert res.covariance[0, 0] > 0.5 and res.covariance[1, 1] < 0.01
+    assert res.covariance[0, 0] > 100.0 and res.covariance[1, 1] < 0.01
 
 
 def test_rejects_when_nothing_is_mapped() -> None:
