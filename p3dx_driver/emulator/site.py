@@ -8,7 +8,8 @@ of each beam. Both run unchanged under lockstep and under the real-time servers.
 A scanner measures in batches (a burst of beams per ray cast, because one cast of many beams costs
 hardly more than one of a few), each beam at its own instant, so each beam's pose is interpolated
 along the robot's recent physics steps (:meth:`ArcosEmulator.pose_track`) and walkers are placed where
-they were at that beam.
+they were at that beam. Walkers make way: one that would walk into the robot waits in front of it
+until the way is clear (``walkers_yield``; off, they walk on regardless, as the training simulator's do).
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ from p3dx_driver.params import RobotParams
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.world import World
 
+#: A walker waits while the robot's disc is within this gap (m) in front of it, and within its path's
+#: width, as people make way for a robot instead of walking into it.
+WALKER_YIELD_GAP_M = 0.4
+
 #: Slack (m) on the free-move shortcut, far above float rounding, so it never clears a move the sweep
 #: would call a touch.
 _CLEAR_MARGIN_M = 1e-6
@@ -33,9 +38,13 @@ _CLEAR_MARGIN_M = 1e-6
 class Site:
     """One emulated robot in one world."""
 
-    def __init__(self, world: World, config: EmulatorConfig = EmulatorConfig(), *, now: float = 0.0) -> None:
+    def __init__(self, world: World, config: EmulatorConfig = EmulatorConfig(), *, now: float = 0.0,
+                 walkers_yield: bool = True) -> None:
         self._world = world
         self._t0 = now - world.time
+        #: Walkers pause for the robot (see :data:`WALKER_YIELD_GAP_M`); off, they walk into it.
+        self.walkers_yield = walkers_yield
+        self._walkers_t = now
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
         x, y, _ = config.start_pose
         if bool(self.world_at(now).collides(np.array([x, y]), self.robot.params.radius_m)):
@@ -43,7 +52,38 @@ class Site:
 
     def world_at(self, t: float) -> World:
         """The world at emulator time ``t`` (only the walkers move)."""
+        if self.walkers_yield and t > self._walkers_t:
+            self._yield_walkers(t)
         return replace(self._world, time=t - self._t0)
+
+    def _yield_walkers(self, t: float) -> None:
+        """Hold back, for the time since the last look, every walker the robot stands in front of.
+
+        A walker's position is a pure function of time and its phase, so waiting is walking less: its
+        phase drops by the distance it would have covered.
+        """
+        dt, self._walkers_t = t - self._walkers_t, t
+        if not self._world.people:
+            return
+        rx, ry, _ = self.robot.true_pose
+        r_robot = self.robot.params.radius_m
+        wt = self._walkers_t - dt - self._t0
+        people, changed = [], False
+        for person in self._world.people:
+            here = person.position(wt)
+            heading = person.position(wt + 0.05) - here
+            norm = float(np.hypot(*heading))
+            if norm > 0:
+                ux, uy = heading / norm
+                dx, dy = rx - here[0], ry - here[1]
+                along, across = dx * ux + dy * uy, abs(dx * uy - dy * ux)
+                reach = person.radius + r_robot
+                if 0.0 < along < reach + WALKER_YIELD_GAP_M and across < reach:
+                    person = replace(person, phase=person.phase - person.speed * dt)
+                    changed = True
+            people.append(person)
+        if changed:
+            self._world = replace(self._world, people=tuple(people))
 
     @property
     def world(self) -> World:
