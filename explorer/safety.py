@@ -72,6 +72,7 @@ class SafetyParams:
     brake_m_s2: float = 0.25  # below the firmware's 0.3 m/s^2 default deceleration
     latency_s: float = 0.2  # one SIP cycle to act, one for the firmware to start braking
     stop_margin_m: float = 0.05
+    steer_tolerance_m_s: float = 0.05  # the robot's speed may exceed an arc's braking cap by this before steering
     v_max: float = 0.5
     w_max: float = 1.0
     accel_m_s2: float = 0.3  # the firmware's default ramp
@@ -202,6 +203,10 @@ class SafetySupervisor:
     def _envelope(self, command: tuple[float, float], state: RobotState, points: np.ndarray) -> tuple[float, float]:
         """``command`` with its speed capped by the braking envelope on the arc the robot will follow.
 
+        When the robot is already too fast for that arc (it cannot stop on it in time, whatever is
+        commanded), the turn rate is changed too: to the nearest of a few candidates on whose arc it can
+        still stop, else to the one whose arc stays free longest. Braking while turning into a wall is how
+        a stop-and-turn at speed became a collision (measured in simple_rooms).
         Reversing is judged the same way on the mirrored scan: moving back at (v, w) is moving forward at
         (-v, -w) with ahead and behind swapped.
         """
@@ -212,7 +217,14 @@ class SafetySupervisor:
             return command
         pts = points if sign > 0 else points * np.array([-1.0, 1.0])
         cap = self._braking_speed(self._free(pts, moving, sign * w))
-        return (sign * cap, w) if sign * v > cap else command
+        if moving > cap + self.p.steer_tolerance_m_s:
+            w_max = self.p.w_max
+            caps = {c: self._braking_speed(self._free(pts, moving, sign * c))
+                    for c in (w, 0.0, 0.5 * w_max, -0.5 * w_max, w_max, -w_max)}
+            safe = [c for c, c_cap in caps.items() if c_cap >= moving]
+            w = min(safe, key=lambda c: abs(c - w)) if safe else max(caps, key=lambda c: caps[c])
+            cap = caps[w]
+        return (sign * cap, w) if sign * v > cap else (v, w)
 
     def _free(self, points: np.ndarray, v: float, w: float) -> float:
         p = self.p

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from explorer.safety import SafetyParams, SafetySupervisor
+from explorer.safety import SafetyParams, SafetySupervisor, free_arc_length, scan_points_in_robot
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
 from p3dx_driver.emulator.site import Site
@@ -157,13 +157,17 @@ def test_slowing_down_is_never_ramped() -> None:
 
 
 def test_a_robot_still_rolling_is_judged_at_its_real_speed() -> None:
-    """The policy asks to creep, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m off:
-    the envelope is worked out for the real speed, so the creep command is cut to what that allows."""
+    """The policy asks for 0.45 m/s, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m
+    off, too close to stop on the straight arc: the command is changed so that on the arc it follows, at
+    the speed the robot really has, it can still stop short of anything."""
     p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
     s = SafetySupervisor(p)
     scan = corridor_scan(3.0, end=0.8)
     cmd, ev = s.filter(0.0, (0.45, 0.0), _state(v=0.5), scan, (0, 0, 0))
-    assert ev is not None and ev.rule == "braking_envelope" and cmd[0] < 0.45
+    assert ev is not None and ev.rule == "braking_envelope" and cmd != (0.45, 0.0)
+    free = free_arc_length(scan_points_in_robot(scan, (0.0, 0.0, 0.0)), 0.5, cmd[1],
+                           p.robot_radius_m + p.clearance_m, p.arc_horizon_m, p.arc_step_m)
+    assert 0.5 * p.latency_s + 0.5**2 / (2 * p.brake_m_s2) <= free - p.stop_margin_m
 
 
 def test_driving_along_a_wall_already_close_is_allowed() -> None:
