@@ -6,7 +6,7 @@ to command out: ``cycle_*``) and for the whole cycle with the mapping and planni
 (``cycle_total_*``), the lockstep real-time factor and the time to the first motion command. Prints one
 JSON object; keys carry their units.
 
-Run: ``python benchmarks/mission.py [--worlds simple_rooms,cave] [--tasks 2] [--strategies idle,nf]``
+Run: ``python benchmarks/mission.py [--worlds simple_rooms,cave] [--tasks 2] [--strategies idle,nf] [--realistic]``
 (the full set, 4 worlds x 6 tasks x 2 strategies, takes about half an hour on 2 cores).
 """
 
@@ -22,11 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from explorer.mission import Mission, MissionConfig
+from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+from p3dx_driver.emulator.cli import laser_device
 from p3dx_driver.emulator.site import Site
-from p3dx_driver.lasers.open_laser import open_laser
+from p3dx_driver.lasers.open_laser import connect_laser
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.world import World
@@ -36,14 +38,22 @@ from p3dx_driver.transport.lockstep import LockstepLink
 WORLDS = Path(__file__).resolve().parents[1].parent / "shared" / "worlds"
 
 
-def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy) -> dict:
+def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, realistic: bool = False) -> dict:
+    """One task through the whole stack; ``realistic`` turns on a real robot's imperfections: scanner
+    noise (0.01 m) and dropouts (1 %), wheel radii off by -0.5 % / +1 % with 1 % slip, and a gyro with
+    0.5 deg/s bias and 0.3 deg/s noise."""
     start = (task["start"][0], task["start"][1], task["start_yaw"])
     goal = between(start, (task["goal"][0], task["goal"][1], 0.0))[:2]
-    site = Site(world, EmulatorConfig(start_pose=start))
+    config = EmulatorConfig(start_pose=start)
+    if realistic:
+        config = EmulatorConfig(start_pose=start, odometry_error=REALISTIC_ODOMETRY_ERROR, gyro=REALISTIC_GYRO,
+                                seed=task["id"])
+    site = Site(world, config)
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
-    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
+    device = laser_device("rplidar", site, 0.01 if realistic else 0.0, 0.01 if realistic else 0.0, task["id"])
+    laser = connect_laser("rplidar", LockstepLink(device, clock, baud=device.baud, url="rplidar+lockstep://"))
     mission = Mission(robot, laser, policy, MissionConfig(goal=goal, strategy=strategy, time_limit_s=600.0))
     t0 = time.perf_counter()
     result = mission.run()
@@ -72,6 +82,8 @@ def main() -> None:
     ap.add_argument("--worlds", default="simple_rooms,cave,autolab,hospital_section")
     ap.add_argument("--tasks", type=int, default=6)
     ap.add_argument("--strategies", default="idle,nf")
+    ap.add_argument("--realistic", action="store_true",
+                    help="scanner noise and dropouts, wheel odometry error and slip, a biased gyro")
     args = ap.parse_args()
     policy = OnnxPolicy()
     runs: dict[str, list[dict]] = {}
@@ -80,8 +92,8 @@ def main() -> None:
         tasks = json.loads((WORLDS / f"{name}.tasks.json").read_text())["tasks"][: args.tasks]
         for strategy in args.strategies.split(","):
             for task in tasks:
-                runs.setdefault(strategy, []).append({"world": name, **run_task(world, task, strategy, policy)})
-    out: dict[str, object] = {"runs": runs}
+                runs.setdefault(strategy, []).append({"world": name, **run_task(world, task, strategy, policy, realistic=args.realistic)})
+    out: dict[str, object] = {"runs": runs, "realistic": args.realistic}
     for strategy, rs in runs.items():
         cycles = [r["cycle_p99_ms"] for r in rs if r["cycle_p99_ms"] is not None]
         out[strategy] = {
