@@ -9,7 +9,7 @@ A scanner measures in batches (a burst of beams per ray cast, because one cast o
 hardly more than one of a few), each beam at its own instant, so each beam's pose is interpolated
 along the robot's recent physics steps (:meth:`ArcosEmulator.pose_track`) and walkers are placed where
 they were at that beam. Walkers make way: one that would walk into the robot waits in front of it
-until the way is clear, for a few seconds at most (``walkers_yield``; off, they walk on regardless, as the training simulator's do).
+until the way is clear (``walkers_yield``; off, they walk on regardless, as the training simulator's do).
 """
 
 from __future__ import annotations
@@ -29,9 +29,6 @@ from p3dx_driver.sim.world import World
 #: A walker waits while the robot's disc is within this gap (m) in front of it, and within its path's
 #: width, as people make way for a robot instead of walking into it.
 WALKER_YIELD_GAP_M = 0.4
-#: ... for at most this long (s): a robot that stays put is then walked into, as before, rather than
-#: holding a walker forever (a deadlock against a robot pushing on toward the walker).
-WALKER_PATIENCE_S = 3.0
 
 #: Slack (m) on the free-move shortcut, far above float rounding, so it never clears a move the sweep
 #: would call a touch.
@@ -48,7 +45,6 @@ class Site:
         #: Walkers pause for the robot (see :data:`WALKER_YIELD_GAP_M`); off, they walk into it.
         self.walkers_yield = walkers_yield
         self._walkers_t = now
-        self._waited = [0.0] * len(world.people)
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
         x, y, _ = config.start_pose
         if bool(self.world_at(now).collides(np.array([x, y]), self.robot.params.radius_m)):
@@ -61,8 +57,7 @@ class Site:
         return replace(self._world, time=t - self._t0)
 
     def _yield_walkers(self, t: float) -> None:
-        """Hold back, for the time since the last look, every walker the robot stands in front of (for at
-        most :data:`WALKER_PATIENCE_S` at a time).
+        """Hold back, for the time since the last look, every walker the robot stands in front of.
 
         A walker's position is a pure function of time and its phase, so waiting is walking less: its
         phase drops by the distance it would have covered.
@@ -74,7 +69,7 @@ class Site:
         r_robot = self.robot.params.radius_m
         wt = self._walkers_t - dt - self._t0
         people, changed = [], False
-        for i, person in enumerate(self._world.people):
+        for person in self._world.people:
             here = person.position(wt)
             heading = person.position(wt + 0.05) - here
             norm = float(np.hypot(*heading))
@@ -83,9 +78,7 @@ class Site:
                 dx, dy = rx - here[0], ry - here[1]
                 along, across = dx * ux + dy * uy, abs(dx * uy - dy * ux)
                 reach = person.radius + r_robot
-                blocked = 0.0 < along < reach + WALKER_YIELD_GAP_M and across < reach
-                self._waited[i] = self._waited[i] + dt if blocked else 0.0
-                if blocked and self._waited[i] <= WALKER_PATIENCE_S:
+                if 0.0 < along < reach + WALKER_YIELD_GAP_M and across < reach:
                     person = replace(person, phase=person.phase - person.speed * dt)
                     changed = True
             people.append(person)

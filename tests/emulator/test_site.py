@@ -68,21 +68,19 @@ def test_walker_is_seen_by_the_laser_and_collided_with() -> None:
 
 @pytest.mark.parametrize("yields", [True, False])
 def test_a_walker_makes_way_for_the_robot_unless_told_not_to(yields: bool) -> None:
-    """A walker heading straight at a robot standing in its way waits in front of it (for a while); with
-    yielding off it walks on into (and through) the robot."""
+    """A walker heading straight at a robot standing in its way waits in front of it; with yielding off
+    it walks on into (and through) the robot."""
     walker = Person(path=np.array([[4.5, 1.5], [0.5, 1.5]]), speed=0.8)  # walks -x along y = 1.5
     world = World.from_map(corridor_with_thin_wall(wall_x=5.5).static_map, people=(walker,))
     site = Site(world, EmulatorConfig(start_pose=(2.0, 1.5, 0.0)), walkers_yield=yields)
     closest = math.inf
-    for k in range(1, 45):  # 4.4 s, looked at as a scanner would, ten times a second
+    for k in range(1, 60):  # 6 s, looked at as a scanner would, ten times a second
         xy = site.world_at(0.1 * k).people_xy[0]
         closest = min(closest, math.hypot(xy[0] - 2.0, xy[1] - 1.5))
     if yields:
         assert 0.5 < closest <= 0.5 + 0.4 + 0.1
-        for k in range(45, 120):  # but not forever: a robot that stays put is walked into
-            xy = site.world_at(0.1 * k).people_xy[0]
-            closest = min(closest, math.hypot(xy[0] - 2.0, xy[1] - 1.5))
-    assert closest < 0.1
+    else:
+        assert closest < 0.1
 
 
 def test_start_inside_an_obstacle_is_refused() -> None:
