@@ -92,7 +92,9 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
               range_noise_m: float = 0.01, dropout: float = 0.02, speed: float = 0.4) -> TrialResult:
     """Drive ``distance_m`` through ``world`` and compare fused and raw odometry with the truth."""
     rng = np.random.default_rng(seed)
-    site = Site(world, EmulatorConfig(start_pose=start, odometry_error=odometry_error, gyro=gyro, seed=seed))
+    # The trial's pure-pursuit driver avoids nothing, so walkers must not wait for it: they walk on.
+    site = Site(world, EmulatorConfig(start_pose=start, odometry_error=odometry_error, gyro=gyro, seed=seed),
+                walkers_yield=False)
     link = LockstepLink(site.robot)
     angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
     route = _route(world, start[:2], 40, rng)
