@@ -20,7 +20,7 @@ import typer
 from explorer.bag import BagLogger
 from explorer.mission import CycleInfo, Mission, MissionConfig
 from explorer.report import RunRecord, truth_in_map, write_report
-from p3dx_driver.cli_support import one_line_errors, setup_logging
+from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.open_laser import connect_laser, open_laser, parse_laser_spec
@@ -233,7 +233,7 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
 
 
 def main() -> None:
-    app()
+    run_app(app, "p3dx-explore")
 
 
 if __name__ == "__main__":

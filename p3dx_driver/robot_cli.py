@@ -8,7 +8,7 @@ from dataclasses import asdict
 
 import typer
 
-from p3dx_driver.cli_support import one_line_errors, setup_logging
+from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.robot import P3dxRobot
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -85,7 +85,7 @@ def drive(port: str = typer.Option(..., "--port", help=PORT_HELP),
 
 
 def main() -> None:
-    app()
+    run_app(app, "p3dx-robot")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-from p3dx_driver.cli_support import one_line_errors, setup_logging
+from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 
 log = logging.getLogger(__name__)
 
@@ -170,9 +170,9 @@ def eval_cmd(
 
 def train_main() -> None:
     """Console script ``p3dx-train``."""
-    train_app()
+    run_app(train_app, "p3dx-train")
 
 
 def eval_main() -> None:
     """Console script ``p3dx-eval``."""
-    eval_app()
+    run_app(eval_app, "p3dx-eval")

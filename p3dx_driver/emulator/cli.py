@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from p3dx_driver.cli_support import one_line_errors, setup_logging
+from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
 from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
 from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice
@@ -90,7 +90,7 @@ def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="
 
 
 def main() -> None:
-    app()
+    run_app(app, "p3dx-emulator")
 
 
 if __name__ == "__main__":

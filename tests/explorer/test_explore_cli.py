@@ -60,11 +60,15 @@ def test_ctrl_c_stops_the_robot_and_finalises_the_bag(tmp_path: Path) -> None:
     (["--port", "/dev/ttyNOPE", "--goal", "1", "1"], "--laser"),
     (["--port", "/dev/ttyNOPE", "--laser", "rplidar:/dev/ttyNOPE2", "--goal", "1", "1"], "no such port"),
     (["--emulator", "--strategy", "greedy"], "strategy"),
+    (["--emulator", "--goal", "1"], "--goal"),  # command-line mistakes: one line too
+    (["--emulator", "--config", "/nonexistent.toml"], "cannot read"),
+    (["--emulator", "--vmax", "3"], "--vmax"),
 ])
 def test_bad_input_is_one_line(tmp_path: Path, args: list[str], needle: str) -> None:
     proc = subprocess.run([*CLI, *args, "--report", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert needle in proc.stderr.strip().splitlines()[-1]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("p3dx-explore: error:") and needle in lines[0], proc.stderr
 
 
 def test_scanner_that_never_answers_fails_clearly_and_leaves_the_robot_stopped(tmp_path: Path) -> None:
