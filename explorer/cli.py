@@ -212,7 +212,8 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
         logger.static_tf(robot.clock.now(), mission.mount)
         logger.goal(robot.clock.now(), goal)
         result = mission.run()
-        robot.enable_motors(False)
+        if result.outcome != "link_lost":  # else there is no one to tell; closing the robot tries again
+            robot.enable_motors(False)
         logger.map(robot.clock.now(), mission.grid)
         for event in (site.robot.collision_events if site is not None else ()):
             x, y, _ = between(start_truth, (event.x, event.y, 0.0))

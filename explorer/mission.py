@@ -30,6 +30,7 @@ from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
 from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
+from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.robot import P3dxRobot, RobotState
@@ -85,7 +86,7 @@ class CycleInfo:
 class MissionResult:
     """How the mission ended, with the figures the report needs."""
 
-    outcome: str  # "reached", "unreachable", "timeout", "interrupted", "laser_failed"
+    outcome: str  # "reached", "unreachable", "timeout", "interrupted", "laser_failed", "link_lost"
     reason: str
     duration_s: float
     distance_m: float
@@ -201,6 +202,8 @@ class Mission:
                     break
                 if rec.duration_s > cfg.time_limit_s:
                     break
+        except ConnectionLost as exc:  # the driver gave up reconnecting: the robot's watchdog has stopped it
+            rec.outcome, rec.reason = "link_lost", str(exc)
         finally:
             rec.safety_events = list(self.supervisor.events)
             try:

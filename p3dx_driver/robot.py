@@ -57,6 +57,11 @@ BAUD_CONFIRM_S = 0.9
 #: No SIP for this long means the link is dead. ARIA waits 8 s; a moving robot that cannot see its own
 #: odometry for a second must stop and reconnect instead.
 LOST_LINK_TIMEOUT_S = 1.0
+#: How long a lost link is retried before giving up (s). The robot's own watchdog has stopped it long
+#: before; a cable that is reseated, or a USB adapter that re-enumerates, within this time loses nothing.
+RECONNECT_TIMEOUT_S = 30.0
+#: Pause between reconnect attempts when the port itself is gone (s).
+RECONNECT_RETRY_S = 0.5
 #: SIPs kept for a slow reader before the oldest are dropped (5 s at 10 Hz).
 MAX_PENDING_SIPS = 50
 #: Resend the current setpoints (or PULSE) this often: well inside the 2 s watchdog, as ARIA's 500 ms.
@@ -105,12 +110,14 @@ class P3dxRobot:
     def __init__(self, link: Link, *, max_vel_m_s: float | None = None, max_rotvel_rad_s: float | None = None,
                  switch_baud: bool = True, auto_reconnect: bool = True,
                  lost_link_timeout_s: float = LOST_LINK_TIMEOUT_S, keepalive_s: float = KEEPALIVE_S,
+                 reconnect_timeout_s: float = RECONNECT_TIMEOUT_S,
                  laser_override: tuple[float, float, float] | None = None) -> None:
         self.link = link
         self.clock = link.clock
         self.switch_baud = switch_baud
         self.auto_reconnect = auto_reconnect
         self.lost_link_timeout_s = lost_link_timeout_s
+        self.reconnect_timeout_s = reconnect_timeout_s
         self.keepalive_s = keepalive_s
         self._laser_override = laser_override
         self._user_max_vel = max_vel_m_s
@@ -505,14 +512,25 @@ class P3dxRobot:
         self.lost = True
 
     def _try_reconnect(self) -> None:
+        """Reopen the port and handshake again, retrying for ``reconnect_timeout_s``.
+
+        :raises ConnectionLost: reconnecting is off, or every attempt failed.
+        """
         if not self.auto_reconnect:
             raise ConnectionLost(f"link to {self.link.url} lost")
         want_motors = self._want_motors
-        try:
-            self.link.reopen()
-            self.handshake()
-        except (LinkError, HandshakeError) as exc:
-            raise ConnectionLost(f"link to {self.link.url} lost; reconnect failed: {exc}") from None
+        give_up = self.clock.now() + self.reconnect_timeout_s
+        while True:
+            try:
+                self.link.reopen()
+                self.handshake()
+                break
+            except (LinkError, HandshakeError) as exc:
+                if self.clock.now() >= give_up:
+                    raise ConnectionLost(f"link to {self.link.url} lost; reconnect failed for "
+                                         f"{self.reconnect_timeout_s:.0f} s: {exc}") from None
+                log.warning("reconnect to %s failed (%s); retrying", self.link.url, exc)
+                self.clock.sleep(RECONNECT_RETRY_S)
         self.reconnects += 1
         self._setpoint = (0, 0)
         if want_motors:

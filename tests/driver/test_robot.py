@@ -125,17 +125,18 @@ def test_keepalive_prevents_watchdog_while_host_alive(lockstep) -> None:
 
 def test_lost_link_is_detected_and_reconnected(lockstep) -> None:
     link = lockstep()
-    with P3dxRobot(link) as robot:
+    with P3dxRobot(link, reconnect_timeout_s=5.0) as robot:
         robot.handshake()
         robot.enable_motors(True)
         robot.drive(0.2, 0.0)
         for _ in range(5):
             robot.read_state()
         link.to_robot.cut = link.to_host.cut = True  # the cable is pulled
-        with pytest.raises(ConnectionLost):
+        t_cut = link.clock.now()
+        with pytest.raises(ConnectionLost, match="reconnect failed for 5 s"):
             for _ in range(30):
                 robot.read_state()
-        assert robot.lost
+        assert robot.lost and link.clock.now() - t_cut >= 5.0  # retried for the whole window first
         with pytest.raises(ConnectionLost):
             robot.drive(0.2, 0.0)  # commands are refused while the link is down
         link.to_robot.cut = link.to_host.cut = False
@@ -153,7 +154,7 @@ def test_reconnect_over_pty_after_cable_drop() -> None:
     server = PtyServer(ArcosEmulator(EmulatorConfig()))
     server.start()
     try:
-        with P3dxRobot.connect(server.port) as robot:
+        with P3dxRobot.connect(server.port, reconnect_timeout_s=0.5) as robot:
             robot.read_state()
             server.pause(True)
             with pytest.raises(ConnectionLost):
