@@ -20,8 +20,11 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.odometry.deskew import deskew
 from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate
 from p3dx_driver.odometry.frames import Pose2, between, compose, inverse
 from p3dx_driver.odometry.scan_match import DistanceField, MatchParams, MatchResult, match, scan_points
@@ -42,8 +45,12 @@ class LocaliserParams:
     warmup_scans: int = 1
     #: Fold each scan into the grid at the fused pose. Off when something else maps (the GDAE step does).
     update_map: bool = True
-    #: Above this yaw rate (rad/s) a 10 Hz sweep is smeared by more than about 2 degrees: skip matching it.
+    #: Above this yaw rate (rad/s) a 10 Hz sweep is smeared by more than about 2 degrees: a scan without
+    #: beam times (which cannot be deskewed) is then neither matched nor mapped.
     max_match_turn_rad_s: float = 0.35
+    #: The same limit for scans deskewed with their beam times: the residual smear is odometry's error over
+    #: one sweep, so only a turn faster than the robot's own limit is left out.
+    max_deskewed_turn_rad_s: float = 0.6
     match: MatchParams = MatchParams()
     noise: EkfNoise = EkfNoise()
 
@@ -68,6 +75,8 @@ class Localiser:
         self.matches_skipped = 0
         #: Fused poses at recent SIPs, to look up where the robot was when a scan was taken.
         self._history: deque[tuple[float, Pose2]] = deque(maxlen=20)
+        #: Raw odometry at recent SIPs (t, x, y, yaw): smooth over a sweep, so what deskewing is done with.
+        self._odom_track: deque[tuple[float, float, float, float]] = deque(maxlen=20)
         #: Scans matched but not yet mapped, with the pose to map them at (see :meth:`maintain`).
         self._pending: list[tuple[Scan, Pose2]] = []
         self._last_scan_t: float | None = None
@@ -76,6 +85,7 @@ class Localiser:
     def on_state(self, state: RobotState) -> None:
         """One SIP: predict the EKF to its time and fuse the wheel odometry since the previous one."""
         odom = (state.x, state.y, state.yaw)
+        self._odom_track.append((state.stamp, *odom))
         if self.ekf is None:
             self._odom_origin = odom
             self.ekf = PoseEkf((0.0, 0.0, 0.0), t=state.stamp, noise=self.params.noise)
@@ -101,16 +111,22 @@ class Localiser:
 
         A scanner sweeps for ``scan.scan_time`` and the scan arrives after it: the match is made at the
         fused pose of the sweep's middle, and its correction carried forward to now (the usual delayed-
-        measurement approximation). While the robot turns faster than ``max_match_turn_rad_s`` the sweep is
-        smeared by the turn, so the pose is left to odometry and the gyro for that scan, and the scan is not
-        mapped either.
+        measurement approximation). A scan with beam times is first deskewed to that instant with the wheel
+        odometry over the sweep. One without them is smeared by a turn: while the robot turns faster than
+        ``max_match_turn_rad_s`` the pose is left to odometry and the gyro, and the scan is not mapped.
         """
         if self.ekf is None:
             return None
         result = None
         self._scans += 1
-        at = self.pose_at(scan.stamp + 0.5 * scan.scan_time)
-        turning = abs(self.ekf.state[4]) > self.params.max_match_turn_rad_s
+        t_mid = scan.stamp + 0.5 * scan.scan_time
+        at = self.pose_at(t_mid)
+        limit = self.params.max_match_turn_rad_s
+        if scan.beam_times.size and len(self._odom_track) >= 2:
+            track = np.array(self._odom_track)
+            scan = deskew(scan, t_mid, track[:, 0], track[:, 1:], self.laser_mount)
+            limit = self.params.max_deskewed_turn_rad_s
+        turning = abs(self.ekf.state[4]) > limit
         if self._scans > self.params.warmup_scans and turning:
             self.matches_skipped += 1
         elif self._scans > self.params.warmup_scans:

@@ -23,6 +23,9 @@ class Scan:
     :ivar range_min: the scanner's minimum valid range (m).
     :ivar range_max: the scanner's maximum valid range (m).
     :ivar scan_time: seconds one full sweep takes.
+    :ivar beam_times: seconds after ``stamp`` at which each beam was measured, shape (B,), or empty when
+        the driver does not know (a sweeping scanner's beams span ``scan_time``; see
+        :mod:`p3dx_driver.odometry.deskew`).
     """
 
     stamp: float
@@ -32,10 +35,13 @@ class Scan:
     range_max: float
     intensities: np.ndarray = field(default_factory=lambda: np.zeros(0))
     scan_time: float = 0.1
+    beam_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         if self.angles.shape != self.ranges.shape:
             raise ValueError(f"angles {self.angles.shape} and ranges {self.ranges.shape} differ in shape")
+        if self.beam_times.size and self.beam_times.shape != self.ranges.shape:
+            raise ValueError(f"beam_times {self.beam_times.shape} and ranges {self.ranges.shape} differ in shape")
         if self.intensities.size == 0:
             object.__setattr__(self, "intensities", np.zeros_like(self.ranges))
 

@@ -93,7 +93,7 @@ class DistanceField:
         res = self.resolution
         shift = 0.5 * res if surface == "edge" else 0.0
         outside = distance_transform_edt(~occ) * res - shift
-        inside = distance_transform_edt(occ) * res - (res - shift)
+        inside = _depth_in_cells(occ, INSIDE_DEPTH_CELLS) * res - (res - shift)
         self.distance = np.where(occ, -inside, outside)
 
     @classmethod
@@ -132,6 +132,33 @@ class DistanceField:
         value = np.where(inside, value, np.inf)
         grad = np.where(inside[:, None], np.stack([gx, gy], axis=1), 0.0)
         return value, grad
+
+
+#: How deep inside an obstacle the field is resolved (cells); deeper cells read this depth. A scan-built
+#: wall is a few cells thick, and a point farther inside than ``max_correspondence_m`` (5 cells) is an
+#: outlier anyway.
+INSIDE_DEPTH_CELLS = 6
+
+
+def _depth_in_cells(occ: np.ndarray, max_depth: int) -> np.ndarray:
+    """For occupied cells, 1 + how many 4-neighbour erosions they survive (capped at ``max_depth``): the
+    distance in cells to the nearest free cell by the city-block metric, which is what a second Euclidean
+    transform would give up to a factor of sqrt 2 on diagonals, at a tenth of its cost."""
+    depth = occ.astype(np.float64)
+    cur = occ
+    for _ in range(max_depth - 1):
+        nxt = cur.copy()
+        nxt[1:, :] &= cur[:-1, :]
+        nxt[:-1, :] &= cur[1:, :]
+        nxt[:, 1:] &= cur[:, :-1]
+        nxt[:, :-1] &= cur[:, 1:]
+        nxt[[0, -1], :] = False  # the window's edge counts as free: nothing is known beyond it
+        nxt[:, [0, -1]] = False
+        if not nxt.any():
+            break
+        depth += nxt
+        cur = nxt
+    return depth
 
 
 def scan_points(angles: np.ndarray, ranges: np.ndarray, range_min: float, range_max: float) -> np.ndarray:

@@ -408,7 +408,8 @@ UTM_30LX = SensorParams("UTM-30LX-EW", 23, 60000, 1440, 0, 1080, 540, 2400)
 def to_scan(data: ScanData, params: SensorParams, *, stamp: float) -> Scan:
     """A :class:`Scan` in metres: every value below DMIN (an error code) becomes ``+inf``.
 
-    Beam k sits at the angle of its cluster's first step (hokuyo_node's convention).
+    Beam k sits at the angle of its cluster's first step (hokuyo_node's convention), and was measured
+    as the mirror passed that step: ``stamp`` is the first requested step's time.
     """
     req = data.request
     steps = req.start + np.arange(req.n_values) * max(req.cluster, 1)
@@ -420,4 +421,5 @@ def to_scan(data: ScanData, params: SensorParams, *, stamp: float) -> Scan:
         params.dmin_mm / 1000.0,
         params.dmax_mm / 1000.0,
         scan_time=params.scan_time,
+        beam_times=(steps - req.start) / params.ares * params.scan_time,
     )

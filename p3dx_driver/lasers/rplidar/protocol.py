@@ -546,7 +546,9 @@ def to_scan(
 ) -> Scan:
     """One revolution of raw samples (clockwise degrees, mm, 0 = no return) as a REP-103 :class:`Scan`.
 
-    Angles become counter-clockwise radians in [-pi, pi), sorted; distance 0 becomes ``+inf``.
+    Angles become counter-clockwise radians in [-pi, pi), sorted; distance 0 becomes ``+inf``. Each
+    beam's time is its clockwise angle's share of the revolution, which starts at raw angle 0 (the motor
+    turns at a steady rate), so lost samples do not shift the others.
     """
     raw = np.asarray(angle_deg, dtype=np.float64)
     dist = np.asarray(distance_mm, dtype=np.float64)
@@ -554,7 +556,9 @@ def to_scan(
     order = np.argsort(theta, kind="stable")
     ranges = np.where(dist > 0, dist / 1000.0, np.inf)[order]
     q = np.zeros_like(dist) if quality is None else np.asarray(quality, dtype=np.float64)
-    return Scan(stamp, theta[order], ranges, limits.range_min, limits.range_max, q[order], scan_time)
+    times = np.mod(raw, 360.0) / 360.0 * scan_time
+    return Scan(stamp, theta[order], ranges, limits.range_min, limits.range_max, q[order], scan_time,
+                beam_times=times[order])
 
 
 def nodes_to_scan(nodes: NodeBatch, *, stamp: float, limits: ModelLimits, scan_time: float = 0.1) -> Scan:

@@ -1,0 +1,60 @@
+"""Undo the smear of a sweeping scanner: every beam re-expressed from the robot pose of one instant.
+
+A 10 Hz scanner on a robot turning at 1 rad/s sees the first and last beams of a sweep from headings
+0.1 rad apart, so a straight wall comes out bent and a scan-to-map match is biased. With each beam's own
+time (:attr:`Scan.beam_times`) and the robot's wheel odometry over the sweep, which is smooth and
+accurate over a tenth of a second, each end point is moved to where it lies seen from the pose at a
+reference time. Pure functions; no state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.odometry.frames import Pose2
+
+
+def interpolate_track(t: np.ndarray, track_t: np.ndarray, track_pose: np.ndarray) -> np.ndarray:
+    """Poses (N, 3) at times ``t`` from a track of (K,) times and (K, 3) poses: linear, yaw the short way
+    between neighbours, the end poses outside the track."""
+    yaw = np.unwrap(track_pose[:, 2])
+    return np.stack([np.interp(t, track_t, track_pose[:, 0]), np.interp(t, track_t, track_pose[:, 1]),
+                     np.interp(t, track_t, yaw)], axis=-1)
+
+
+def deskew(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray, laser_mount: Pose2) -> Scan:
+    """``scan`` as the laser would have seen it, all at once, from the robot's pose at ``t_ref``.
+
+    :param track_t: increasing times (K,) of odometry poses ``track_pose`` (K, 3) covering the sweep (any
+        fixed frame: only motion relative to ``t_ref`` is used).
+    :param laser_mount: the laser's pose on the robot.
+    :returns: a scan with the moved beams' new angles and ranges (sorted by angle, no-return beams kept at
+        their angles) and every beam time set to ``t_ref``. A scan without beam times, or a track of
+        fewer than two poses, is returned unchanged.
+    """
+    if scan.beam_times.size == 0 or len(track_t) < 2:
+        return scan
+    valid = scan.valid
+    a, r = scan.angles[valid], scan.ranges[valid]
+    times = scan.stamp + scan.beam_times[valid]
+    poses = interpolate_track(np.concatenate([[t_ref], times]), track_t, track_pose)
+    ref, at_beam = poses[0], poses[1:]
+    # robot at each beam's time, seen from the robot at t_ref
+    c0, s0 = np.cos(ref[2]), np.sin(ref[2])
+    dx, dy = at_beam[:, 0] - ref[0], at_beam[:, 1] - ref[1]
+    rel_x, rel_y, rel_th = c0 * dx + s0 * dy, -s0 * dx + c0 * dy, at_beam[:, 2] - ref[2]
+    # end point in the robot frame at the beam's time (through the mount), then at t_ref, then in the laser
+    mx, my, mth = laser_mount
+    ex, ey = mx + r * np.cos(a + mth), my + r * np.sin(a + mth)
+    cr, sr = np.cos(rel_th), np.sin(rel_th)
+    px, py = rel_x + cr * ex - sr * ey - mx, rel_y + sr * ex + cr * ey - my
+    cm, sm = np.cos(mth), np.sin(mth)
+    lx, ly = cm * px + sm * py, -sm * px + cm * py
+    angles = scan.angles.copy()
+    ranges = scan.ranges.copy()
+    angles[valid] = np.arctan2(ly, lx)
+    ranges[valid] = np.hypot(lx, ly)
+    order = np.argsort(angles, kind="stable")
+    return Scan(scan.stamp, angles[order], ranges[order], scan.range_min, scan.range_max,
+                scan.intensities[order], scan.scan_time, beam_times=np.full(len(order), t_ref - scan.stamp))
