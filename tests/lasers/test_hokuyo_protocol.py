@@ -48,6 +48,8 @@ def test_worked_one_shot_scan_both_directions() -> None:
     scan = sc.to_scan(data, sc.URG_04LX, stamp=2.0)
     np.testing.assert_allclose(scan.ranges, [1.234, 5.432, 0.020])
     np.testing.assert_allclose(scan.angles, np.array([0, 1, 2]) * 2 * np.pi / 1024)
+    # each step measured as the mirror passes it, from the first requested step on
+    np.testing.assert_allclose(scan.beam_times, np.array([0, 1, 2]) / 1024 * sc.URG_04LX.scan_time)
 
 
 def test_worked_continuous_scan_and_ack() -> None:
