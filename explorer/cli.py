@@ -212,7 +212,7 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
         logger.static_tf(robot.clock.now(), mission.mount)
         logger.goal(robot.clock.now(), goal)
         result = mission.run()
-        if result.outcome != "link_lost":  # else there is no one to tell; closing the robot tries again
+        if robot.connected and not robot.lost:  # else there is no one to tell: the watchdog has stopped it
             robot.enable_motors(False)
         logger.map(robot.clock.now(), mission.grid)
         for event in (site.robot.collision_events if site is not None else ()):

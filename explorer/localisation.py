@@ -85,6 +85,8 @@ class Localiser:
     def on_state(self, state: RobotState) -> None:
         """One SIP: predict the EKF to its time and fuse the wheel odometry since the previous one."""
         odom = (state.x, state.y, state.yaw)
+        if self._odom_track and state.stamp - self._odom_track[-1][0] < 0.02:
+            self._odom_track.pop()  # SIPs read in one burst share a receive time: keep the newest only
         self._odom_track.append((state.stamp, *odom))
         if self.ekf is None:
             self._odom_origin = odom
@@ -122,8 +124,9 @@ class Localiser:
         t_mid = scan.stamp + 0.5 * scan.scan_time
         at = self.pose_at(t_mid)
         limit = self.params.max_match_turn_rad_s
-        if scan.beam_times.size and len(self._odom_track) >= 2:
-            track = np.array(self._odom_track)
+        track = np.array(self._odom_track) if self._odom_track else np.zeros((0, 4))
+        covered = len(track) >= 2 and track[0, 0] <= scan.stamp and track[-1, 0] >= scan.stamp + scan.scan_time
+        if scan.beam_times.size and covered:  # the odometry spans the sweep: no extrapolation
             scan = deskew(scan, t_mid, track[:, 0], track[:, 1:], self.laser_mount)
             limit = self.params.max_deskewed_turn_rad_s
         turning = abs(self.ekf.state[4]) > limit

@@ -128,13 +128,16 @@ class Mission:
         self._stop_requested = False
 
     def request_stop(self) -> None:
-        """Ask the loop to end after the current cycle (signal handlers call this)."""
+        """Ask the loop to end after the current cycle, or a reconnect in progress after its current
+        attempt (signal handlers call this)."""
         self._stop_requested = True
+        self.robot.cancel_reconnect()
 
     def run(self) -> MissionResult:
         """Drive until the goal is reached, found unreachable, the time runs out, or a stop is requested.
 
-        The robot is stopped before this returns; the caller closes the robot (which disables the motors).
+        The robot is stopped before this returns (when the link is lost for good, by its own watchdog); the
+        caller closes the robot (which disables the motors).
         """
         cfg, robot = self.config, self.robot
         self.laser.start()
@@ -203,7 +206,7 @@ class Mission:
                 if rec.duration_s > cfg.time_limit_s:
                     break
         except ConnectionLost as exc:  # the driver gave up reconnecting: the robot's watchdog has stopped it
-            rec.outcome, rec.reason = "link_lost", str(exc)
+            rec.outcome, rec.reason = ("interrupted" if self._stop_requested else "link_lost"), str(exc)
         finally:
             rec.safety_events = list(self.supervisor.events)
             try:

@@ -31,6 +31,8 @@ def run_app(app: typer.Typer, tool: str) -> None:
     try:
         code = app(standalone_mode=False)
     except _CLICK_ERROR as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # no arguments: the help has been shown, nothing else
+            sys.exit(exc.exit_code)
         print(f"{tool}: error: {exc.format_message()} (see {tool} --help)", file=sys.stderr)
         sys.exit(EXIT_ERROR)
     except typer.Abort:

@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass
 from types import TracebackType
 
-from p3dx_driver.errors import ConnectionLost, HandshakeError, LinkError, NotAPioneerError, PacketError
+from p3dx_driver.errors import ConnectionLost, HandshakeError, LinkError, NotAPioneerError, P3dxError, PacketError
 from p3dx_driver.params import RobotParams, params_for
 from p3dx_driver.protocol import commands as cmd
 from p3dx_driver.protocol.config import ConfigPacket, parse_config
@@ -118,6 +118,7 @@ class P3dxRobot:
         self.auto_reconnect = auto_reconnect
         self.lost_link_timeout_s = lost_link_timeout_s
         self.reconnect_timeout_s = reconnect_timeout_s
+        self._reconnect_cancelled = False
         self.keepalive_s = keepalive_s
         self._laser_override = laser_override
         self._user_max_vel = max_vel_m_s
@@ -511,6 +512,10 @@ class P3dxRobot:
             log.warning("link lost: %s", why)
         self.lost = True
 
+    def cancel_reconnect(self) -> None:
+        """Give up a reconnect in progress after its current attempt (safe from a signal handler)."""
+        self._reconnect_cancelled = True
+
     def _try_reconnect(self) -> None:
         """Reopen the port and handshake again, retrying for ``reconnect_timeout_s``.
 
@@ -520,12 +525,15 @@ class P3dxRobot:
             raise ConnectionLost(f"link to {self.link.url} lost")
         want_motors = self._want_motors
         give_up = self.clock.now() + self.reconnect_timeout_s
+        self._reconnect_cancelled = False
         while True:
             try:
                 self.link.reopen()
                 self.handshake()
                 break
-            except (LinkError, HandshakeError) as exc:
+            except (P3dxError, OSError) as exc:  # a vanishing USB adapter raises serial/OS errors too
+                if self._reconnect_cancelled:
+                    raise ConnectionLost(f"link to {self.link.url} lost; reconnecting cancelled") from None
                 if self.clock.now() >= give_up:
                     raise ConnectionLost(f"link to {self.link.url} lost; reconnect failed for "
                                          f"{self.reconnect_timeout_s:.0f} s: {exc}") from None

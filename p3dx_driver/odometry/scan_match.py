@@ -93,7 +93,7 @@ class DistanceField:
         res = self.resolution
         shift = 0.5 * res if surface == "edge" else 0.0
         outside = distance_transform_edt(~occ) * res - shift
-        inside = _depth_in_cells(occ, INSIDE_DEPTH_CELLS) * res - (res - shift)
+        inside = _depth_in_cells(occ, math.ceil(INSIDE_DEPTH_M / res - 1e-9) + 1) * res - (res - shift)
         self.distance = np.where(occ, -inside, outside)
 
     @classmethod
@@ -134,10 +134,9 @@ class DistanceField:
         return value, grad
 
 
-#: How deep inside an obstacle the field is resolved (cells); deeper cells read this depth. A scan-built
-#: wall is a few cells thick, and a point farther inside than ``max_correspondence_m`` (5 cells) is an
-#: outlier anyway.
-INSIDE_DEPTH_CELLS = 6
+#: How deep inside an obstacle the field is resolved (m); deeper cells read this depth. A scan-built
+#: wall is a few cells thick, and a point farther inside than ``max_correspondence_m`` is an outlier anyway.
+INSIDE_DEPTH_M = MatchParams().max_correspondence_m
 
 
 def _depth_in_cells(occ: np.ndarray, max_depth: int) -> np.ndarray:

@@ -87,3 +87,26 @@ def test_a_cable_that_never_comes_back_ends_the_mission_as_link_lost() -> None:
         result = mission.run()
     assert result.outcome == "link_lost" and "reconnect failed" in result.reason
     assert abs(site.robot.ground_truth[-1].v) < 0.01 and site.robot.collisions == 0
+
+
+def test_ctrl_c_while_reconnecting_ends_the_mission_at_once() -> None:
+    """A stop requested while the driver is retrying a dead link (what SIGINT does) ends the mission after
+    the attempt under way, not at the end of the 30 s reconnect window."""
+    clock = FakeClock()
+    holder: dict[str, Mission] = {}
+
+    @dataclass
+    class PulledAndInterrupted(PulledCable):
+        def apply(self, data: bytes) -> bytes:
+            assert self.clock is not None
+            if self.clock.now() > self.out_at + 3.0:
+                holder["mission"].request_stop()  # the user presses Ctrl-C 3 s into the outage
+            return super().apply(data)
+
+    mission, site, robot = _mission(PulledAndInterrupted(clock=clock, out_at=5.0, back_at=1e9),
+                                    PulledCable(clock=clock, out_at=5.0, back_at=1e9), clock)
+    holder["mission"] = mission
+    with robot:
+        result = mission.run()
+    assert result.outcome == "interrupted" and "cancelled" in result.reason
+    assert clock.now() < 5.0 + 3.0 + 5.0  # one more attempt at most, far short of the 30 s window

@@ -56,3 +56,15 @@ def test_rplidar_beam_times_follow_the_clockwise_sweep() -> None:
     s = rp.to_scan(raw, np.full(4, 1000.0), stamp=5.0, limits=rp.MODELS["A1"], scan_time=0.2)
     by_angle = dict(zip(np.round(np.degrees(s.angles)).astype(int), s.beam_times))
     assert by_angle[0] == 0.0 and math.isclose(by_angle[-90], 0.05) and math.isclose(by_angle[90], 0.15)
+
+
+def test_rplidar_beam_times_survive_a_lost_start_and_the_seam() -> None:
+    """Samples arrive clockwise from the first one received, whatever its angle: a revolution whose first
+    samples were lost, or that starts just before the 0/360 seam, is timed from that first sample."""
+    from p3dx_driver.lasers.rplidar import protocol as rp
+
+    raw = np.array([359.0, 1.0, 90.0, 180.0])  # 359 belongs to this revolution (express offsets)
+    s = rp.to_scan(raw, np.full(4, 1000.0), stamp=0.0, limits=rp.MODELS["A1"], scan_time=0.36)
+    times = dict(zip(np.round(np.degrees(s.angles)).astype(int), s.beam_times))
+    assert math.isclose(times[1], 0.0, abs_tol=1e-9) and math.isclose(times[-1], 0.002)
+    assert math.isclose(times[-90], 0.091) and math.isclose(times[180 if 180 in times else -180], 0.181)

@@ -546,9 +546,10 @@ def to_scan(
 ) -> Scan:
     """One revolution of raw samples (clockwise degrees, mm, 0 = no return) as a REP-103 :class:`Scan`.
 
-    Angles become counter-clockwise radians in [-pi, pi), sorted; distance 0 becomes ``+inf``. Each
-    beam's time is its clockwise angle's share of the revolution, which starts at raw angle 0 (the motor
-    turns at a steady rate), so lost samples do not shift the others.
+    Angles become counter-clockwise radians in [-pi, pi), sorted; distance 0 becomes ``+inf``. Samples
+    come in the order measured, and ``stamp`` is the first one's time: each beam's time is the clockwise
+    angle swept since that sample as a share of the revolution (the motor turns at a steady rate), so lost
+    samples do not shift the others, and a revolution starting just before the seam is unwrapped.
     """
     raw = np.asarray(angle_deg, dtype=np.float64)
     dist = np.asarray(distance_mm, dtype=np.float64)
@@ -556,7 +557,9 @@ def to_scan(
     order = np.argsort(theta, kind="stable")
     ranges = np.where(dist > 0, dist / 1000.0, np.inf)[order]
     q = np.zeros_like(dist) if quality is None else np.asarray(quality, dtype=np.float64)
-    times = np.mod(raw, 360.0) / 360.0 * scan_time
+    # arrival order is clockwise: unwrapped, the angle swept since the first sample (``stamp``) gives the time
+    swept = np.unwrap(np.radians(raw)) - (np.radians(raw[0]) if raw.size else 0.0)
+    times = np.clip(swept / (2 * math.pi), 0.0, None) * scan_time
     return Scan(stamp, theta[order], ranges, limits.range_min, limits.range_max, q[order], scan_time,
                 beam_times=times[order])
 
