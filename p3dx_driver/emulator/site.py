@@ -23,6 +23,7 @@ from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig
 from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
+from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.world import World
 
@@ -145,13 +146,3 @@ def laser_poses(robot_poses: np.ndarray, params: RobotParams) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([x + c * params.laser_x_m - s * params.laser_y_m, y + s * params.laser_x_m + c * params.laser_y_m,
                      wrap_angle(yaw + params.laser_th_rad)], axis=1)
-
-
-def interpolate_poses(t: np.ndarray, knot_t: np.ndarray, knot_pose: np.ndarray) -> np.ndarray:
-    """Poses (N, 3) at times ``t`` (N,), linear between knots (K,) / (K, 3) with increasing times.
-
-    Yaw turns the short way between neighbouring knots; times outside the knots get the end poses.
-    """
-    yaw = np.unwrap(knot_pose[:, 2])
-    return np.stack([np.interp(t, knot_t, knot_pose[:, 0]), np.interp(t, knot_t, knot_pose[:, 1]),
-                     wrap_angle(np.interp(t, knot_t, yaw))], axis=1)

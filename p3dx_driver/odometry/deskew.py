@@ -12,15 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.odometry.frames import Pose2
-
-
-def interpolate_track(t: np.ndarray, track_t: np.ndarray, track_pose: np.ndarray) -> np.ndarray:
-    """Poses (N, 3) at times ``t`` from a track of (K,) times and (K, 3) poses: linear, yaw the short way
-    between neighbours, the end poses outside the track."""
-    yaw = np.unwrap(track_pose[:, 2])
-    return np.stack([np.interp(t, track_t, track_pose[:, 0]), np.interp(t, track_t, track_pose[:, 1]),
-                     np.interp(t, track_t, yaw)], axis=-1)
+from p3dx_driver.odometry.frames import Pose2, interpolate_poses
 
 
 def deskew(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray, laser_mount: Pose2) -> Scan:
@@ -38,12 +30,12 @@ def deskew(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray
     valid = scan.valid
     a, r = scan.angles[valid], scan.ranges[valid]
     times = scan.stamp + scan.beam_times[valid]
-    poses = interpolate_track(np.concatenate([[t_ref], times]), track_t, track_pose)
+    poses = interpolate_poses(np.concatenate([[t_ref], times]), track_t, track_pose)
     ref, at_beam = poses[0], poses[1:]
     # robot at each beam's time, seen from the robot at t_ref
     c0, s0 = np.cos(ref[2]), np.sin(ref[2])
     dx, dy = at_beam[:, 0] - ref[0], at_beam[:, 1] - ref[1]
-    rel_x, rel_y, rel_th = c0 * dx + s0 * dy, -s0 * dx + c0 * dy, at_beam[:, 2] - ref[2]
+    rel_x, rel_y, rel_th = c0 * dx + s0 * dy, -s0 * dx + c0 * dy, at_beam[:, 2] - ref[2]  # only its cos/sin matter
     # end point in the robot frame at the beam's time (through the mount), then at t_ref, then in the laser
     mx, my, mth = laser_mount
     ex, ey = mx + r * np.cos(a + mth), my + r * np.sin(a + mth)

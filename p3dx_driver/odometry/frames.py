@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 Pose2 = tuple[float, float, float]
 
 
@@ -22,6 +24,16 @@ def inverse(a: Pose2) -> Pose2:
 def between(a: Pose2, b: Pose2) -> Pose2:
     """``⊖a ⊕ b``: pose ``b`` seen from pose ``a``."""
     return compose(inverse(a), b)
+
+
+def interpolate_poses(t: np.ndarray, knot_t: np.ndarray, knot_pose: np.ndarray) -> np.ndarray:
+    """Poses (N, 3) at times ``t`` (N,), linear between knots (K,) / (K, 3) with increasing times.
+
+    Yaw turns the short way between neighbouring knots; times outside the knots get the end poses.
+    """
+    yaw = np.unwrap(knot_pose[:, 2])
+    return np.stack([np.interp(t, knot_t, knot_pose[:, 0]), np.interp(t, knot_t, knot_pose[:, 1]),
+                     (np.interp(t, knot_t, yaw) + math.pi) % (2.0 * math.pi) - math.pi], axis=1)
 
 
 def _wrap(angle: float) -> float:
