@@ -26,9 +26,8 @@ from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import laser_device
+from p3dx_driver.emulator.cli import lockstep_scanner
 from p3dx_driver.emulator.site import Site
-from p3dx_driver.lasers.open_laser import connect_laser
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.world import World
@@ -52,8 +51,7 @@ def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, rea
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
-    device = laser_device("rplidar", site, 0.01 if realistic else 0.0, 0.01 if realistic else 0.0, task["id"])
-    laser = connect_laser("rplidar", LockstepLink(device, clock, baud=device.baud, url="rplidar+lockstep://"))
+    laser = lockstep_scanner("rplidar", site, clock, 0.01 if realistic else 0.0, 0.01 if realistic else 0.0, task["id"])
     mission = Mission(robot, laser, policy, MissionConfig(goal=goal, strategy=strategy, time_limit_s=600.0))
     t0 = time.perf_counter()
     result = mission.run()

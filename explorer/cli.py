@@ -23,7 +23,7 @@ from explorer.report import RunRecord, truth_in_map, write_report
 from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
-from p3dx_driver.lasers.open_laser import connect_laser, open_laser, parse_laser_spec
+from p3dx_driver.lasers.open_laser import open_laser, parse_laser_spec
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 
@@ -130,7 +130,7 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     import threading
 
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-    from p3dx_driver.emulator.cli import laser_device
+    from p3dx_driver.emulator.cli import laser_device, lockstep_scanner
     from p3dx_driver.emulator.server import PtyServer
     from p3dx_driver.emulator.site import Site
     from p3dx_driver.sim.world_spec import default_goal, default_start, load_world
@@ -160,8 +160,7 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
-    device = laser_device(kind, site, noise, dropout, 0)
-    scanner = connect_laser(kind, LockstepLink(device, clock, baud=device.baud, url=f"{kind}+lockstep://"))
+    scanner = lockstep_scanner(kind, site, clock, noise, dropout)
     return robot, scanner, site, goal, []
 
 

@@ -17,9 +17,9 @@ from p3dx_driver.emulator.arcos_robot import EmulatorConfig
 from p3dx_driver.emulator.hokuyo_device import HokuyoDevice
 from p3dx_driver.emulator.rplidar_device import RangeSampler, RplidarConfig, RplidarDevice
 from p3dx_driver.emulator.site import Site, laser_poses
-from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.lasers.hokuyo import protocol as scip
 from p3dx_driver.lasers.rplidar import protocol as rp
+from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
 from p3dx_driver.sim.world import Person, World

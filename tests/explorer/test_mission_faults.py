@@ -14,9 +14,8 @@ from explorer.mission import Mission, MissionConfig
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import laser_device
+from p3dx_driver.emulator.cli import lockstep_scanner
 from p3dx_driver.emulator.site import Site
-from p3dx_driver.lasers.open_laser import connect_laser
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.world_spec import default_goal, default_start, load_world
@@ -45,8 +44,7 @@ def _mission(to_robot: FaultInjector, to_host: FaultInjector, clock: FakeClock) 
     site = Site(world, EmulatorConfig(start_pose=start))
     robot = P3dxRobot(LockstepLink(site.robot, clock, to_robot=to_robot, to_host=to_host))
     robot.handshake()
-    device = laser_device("rplidar", site, 0.0, 0.0, 0)
-    laser = connect_laser("rplidar", LockstepLink(device, clock, baud=device.baud, url="rplidar+lockstep://"))
+    laser = lockstep_scanner("rplidar", site, clock)
     laser.start()
     return Mission(robot, laser, OnnxPolicy(), MissionConfig(goal=goal, time_limit_s=120.0)), site, robot
 
