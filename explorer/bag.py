@@ -25,6 +25,7 @@ Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> l
     /explorer/pois              visualization_msgs/msg/MarkerArray map; POIs found this cycle (orange)
     /p3dx/sip                   p3dx_msgs/msg/Sip                 base_link; one SIP: SI fields + raw ARCOS
     /safety/events              p3dx_msgs/msg/SafetyEvent         base_link; rule, policy action, command
+    /explorer/cycle_time        p3dx_msgs/msg/CycleTime           base_link; one cycle's compute (s)
     /ground_truth/odom          nav_msgs/msg/Odometry             emulator only: true pose (map frame)
     /ground_truth/collisions    geometry_msgs/msg/PointStamped    emulator only: where a contact began
 
@@ -138,6 +139,12 @@ float64 policy_w
 float64 command_v
 float64 command_w
 """,
+    "p3dx_msgs/msg/CycleTime": """\
+# One control cycle's compute, emulated devices excluded (seconds).
+std_msgs/Header header
+float64 control   # SIP in to command out
+float64 total     # with the mapping and planning run after the command
+""",
 }
 
 #: map_server / tf2 static QoS: KEEP_LAST 1, RELIABLE, TRANSIENT_LOCAL ("latched").
@@ -163,6 +170,7 @@ TOPICS: dict[str, str] = {
     "/explorer/pois": "visualization_msgs/msg/MarkerArray",
     "/p3dx/sip": "p3dx_msgs/msg/Sip",
     "/safety/events": "p3dx_msgs/msg/SafetyEvent",
+    "/explorer/cycle_time": "p3dx_msgs/msg/CycleTime",
     "/ground_truth/odom": "nav_msgs/msg/Odometry",
     "/ground_truth/collisions": "geometry_msgs/msg/PointStamped",
 }
@@ -574,6 +582,13 @@ class BagLogger:
             "p3dx_msgs/msg/SafetyEvent", header=self._header(t, "base_link"), rule=str(event.rule),
             policy_v=float(event.policy_action[0]), policy_w=float(event.policy_action[1]),
             command_v=float(event.command[0]), command_w=float(event.command[1])))
+
+    def cycle_time(self, stamp: float, control_s: float, total_s: float) -> None:
+        """``/explorer/cycle_time``: one cycle's compute, on the control path and in all."""
+        t = self.to_ns(stamp)
+        self._write("/explorer/cycle_time", t, self._make(
+            "p3dx_msgs/msg/CycleTime", header=self._header(t, "base_link"), control=float(control_s),
+            total=float(total_s)))
 
     def ground_truth(self, sample: Any, *, frame: str = "map") -> None:
         """``/ground_truth/odom``: an emulator :class:`~p3dx_driver.emulator.arcos_robot.TruthSample`.

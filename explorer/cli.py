@@ -184,6 +184,7 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
             logger.fused_pose(est)
         logger.tf(c.stamp, loc.odom_pose, loc.map_to_odom)
         logger.cmd_vel(c.stamp, c.command, c.policy_action)
+        logger.cycle_time(c.stamp, c.compute_s, c.total_s)
         d = mission.last_decision
         logger.waypoint(c.stamp, None if d is None or d.waypoint is None else tuple(d.waypoint), robot_xy=c.pose[:2])
         if c.safety is not None:

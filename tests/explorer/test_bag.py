@@ -90,6 +90,7 @@ def write_all_topics(path: Path, fmt: str = "mcap", distro: str = "humble") -> B
             bag.fused_pose(PoseEstimate(t, 0.1 * i + 0.05, 0.02, 0.01 * i, 0.3, 0.1, _cov(0.03), _cov(0.04)))
             bag.tf(t, odom, (0.05, 0.02, 0.001))
             bag.cmd_vel(t, (0.3, 0.1), (0.4, 0.2))
+            bag.cycle_time(t, 0.0015, 0.004)
             bag.waypoint(t, (4.0, 1.0), robot_xy=(0.1 * i, 0.0))
             bag.plan(t, np.array([[0.0, 0.0], [2.0, 0.5], [4.0, 1.0]]))
             bag.nodes(t, open_nodes=np.array([[4.0, 1.0], [6.0, -2.0]]), visited=np.array([[0.0, 0.0]]),
@@ -193,6 +194,8 @@ def _check_messages(msgs: dict[str, list[tuple[int, object]]]) -> None:
     assert sip.rotvel_x10 == -1 and math.isnan(sip.gyro_rate)  # type: ignore[attr-defined]
     assert list(sip.sonar_index) == [0, 3] and list(sip.sonar_range_mm) == [1500, 800]  # type: ignore[attr-defined]
     assert msgs["/p3dx/sip"][5][1].gyro_rate == 0.05  # type: ignore[attr-defined]
+    _, ct = msgs["/explorer/cycle_time"][3]
+    assert (ct.control, ct.total) == (0.0015, 0.004) and len(msgs["/explorer/cycle_time"]) == CYCLES  # type: ignore[attr-defined]
     _, ev = msgs["/safety/events"][0]
     assert ev.rule == "front_stop" and (ev.policy_v, ev.command_v) == (0.4, 0.0)  # type: ignore[attr-defined]
     assert _stamp(ev) == _ns(0.5)
