@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, replace
 
 from p3dx_driver.errors import NotAPioneerError
+from p3dx_driver.sim.footprint import Footprint
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,10 +31,11 @@ class RobotParams:
     vel2_divisor: float = 20.0
     #: Scale of the analog gyro's rate readings (GyroScaler).
     gyro_scaler: float = 1.626
-    radius_m: float = 0.250
-    width_m: float = 0.425
-    length_front_m: float = 0.210
-    length_rear_m: float = 0.301
+    #: The body (RobotWidth, RobotLengthFront, RobotLengthRear, m): :attr:`footprint` is made of these.
+    #: None where a params file gives none; such a robot is refused wherever a body meets the world.
+    width_m: float | None = 0.425
+    length_front_m: float | None = 0.210
+    length_rear_m: float | None = 0.301
     #: Absolute maximum translational velocity the firmware allows, m/s.
     max_vel_m_s: float = 2.2
     #: Absolute maximum rotational velocity, rad/s (500 deg/s).
@@ -44,6 +46,14 @@ class RobotParams:
     laser_th_rad: float = 0.0
     #: Baud rate ARIA switches to after CONFIG (SwitchToBaudRate); 0 disables the switch.
     switch_to_baud: int = 38400
+
+    @property
+    def footprint(self) -> Footprint:
+        """The body polygon every layer uses (emulator truth, training, planner, supervisor).
+
+        :raises ConfigError: when the parameters give no footprint, naming the subtype.
+        """
+        return Footprint.from_params(self)
 
     @property
     def track_m(self) -> float:

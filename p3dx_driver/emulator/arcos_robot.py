@@ -58,9 +58,16 @@ RESET_PACKET_TYPE = 0xFF
 #: ramps (longer when steady), over 2.5 s of history, far more than a scanner's batch of beams spans.
 POSE_TRACK_LEN = 256
 
-#: A collision check: (from_xy, to_xy, radius) -> the fraction in [0, 1] of that straight move the robot's
-#: disc can make before contact (1.0: the move is free). The emulator moves that far and stalls if < 1.
-CollisionCheck = Callable[[tuple[float, float], tuple[float, float], float], float]
+#: A collision check: (from_pose, to_pose) -> (fraction, contact). ``fraction`` in [0, 1] is how much of
+#: that move (position linear, heading the short way) the robot's footprint can make before contact (1.0:
+#: free); ``contact`` is where it touches, (x ahead, y left) in the robot frame, or None. The emulator
+#: moves that far, stalls if < 1, and sets the bumper on the side that touched.
+Contact = tuple[float, float] | None
+CollisionCheck = Callable[[tuple[float, float, float], tuple[float, float, float]], tuple[float, Contact]]
+
+#: Bumper segments per ring (the P3-DX's optional front and rear bumpers have 5 each; ARCOS reports
+#: front segments in stall-and-bumpers bits 9-15 and rear ones in bits 1-7, segment 1 on the robot's left).
+BUMPER_SEGMENTS = 5
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,7 +85,7 @@ class TruthSample:
 
 @dataclass(frozen=True, slots=True)
 class CollisionEvent:
-    """The start of one contact between the robot's disc and an obstacle."""
+    """The start of one contact between the robot's footprint and an obstacle."""
 
     t: float
     x: float
@@ -195,6 +202,8 @@ class ArcosEmulator:
         self.battery_v = config.battery_v
         self.estop_pressed = False
         self._stall_until = -math.inf
+        #: Bumper bits of the last contact, reported while the stall lasts.
+        self._bumpers = 0
         #: Every contact, in order; ``len(collision_events)`` is the collision count.
         self.collision_events: list[CollisionEvent] = []
         #: The true pose at every SIP (only while the connection is open).
@@ -488,17 +497,19 @@ class ArcosEmulator:
             w = float(ramp(m.w, w_t, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2, dt))
         x, y, th = self.true_pose
         nx, ny, nth = (float(q) for q in integrate_pose(x, y, th, v, w, dt))
-        free = 1.0
-        if self.collision is not None and (nx, ny) != (x, y):
-            free = float(self.collision((x, y), (nx, ny), self.params.radius_m))
+        free, contact = 1.0, None
+        if self.collision is not None and (nx, ny, nth) != (x, y, th):
+            free, contact = self.collision((x, y, th), (nx, ny, nth))
         if free < 1.0:
             # Firmware: the wheels stall, motor power is cut for StallCount, the stall bits are set.
-            # The disc stops at contact; pushing on within STALL_SAME_CONTACT_S is the same collision.
+            # The body stops at contact; pushing on within STALL_SAME_CONTACT_S is the same collision.
             if self._t - self._stall_until > STALL_SAME_CONTACT_S:
                 self.collision_events.append(CollisionEvent(self._t, x, y))
             self._stall_until = self._t + dt + STALL_COUNT_S
+            self._bumpers = _bumper_bits(contact)
+            dth = float(wrap_angle(nth - th))
             nx, ny = x + free * (nx - x), y + free * (ny - y)
-            self.true_pose = (nx, ny, nth if free > 0 else th)
+            self.true_pose = (nx, ny, float(wrap_angle(th + free * dth)))
             half = 0.5 * self.params.track_m * w * free
             self._odometry_step((v * free - half) * dt, (v * free + half) * dt, dt)
             m.v = m.w = 0.0
@@ -542,7 +553,7 @@ class ArcosEmulator:
         self.ground_truth.append(TruthSample(self._t, *self.true_pose, self.motion.v, self.motion.w, self.stalled))
         flags = (FLAG_MOTORS if self.motors_enabled else 0) | (FLAG_SONAR_MASK if self.sonar_on else 0)
         flags |= FLAG_ESTOP if self.estop_pressed else 0
-        stall = 0x0101 if self.stalled else 0
+        stall = (0x0101 | self._bumpers) if self.stalled else 0
         moving = abs(self.motion.v) > 1e-4 or abs(self.motion.w) > 1e-4
         sip = StandardSip(
             x_raw=_wrap16(round(o.x * 1000.0 / p.dist_conv)), y_raw=_wrap16(round(o.y * 1000.0 / p.dist_conv)),
@@ -582,3 +593,16 @@ def replace_odometry(o: _Odometry) -> _Odometry:
 def _wrap16(v: int) -> int:
     """Wrap an integer into int16 range, as the controller's counters do."""
     return ((v + 0x8000) & 0xFFFF) - 0x8000
+
+
+def _bumper_bits(contact: Contact) -> int:
+    """Stall-and-bumpers bits for a contact at body point ``contact``: a segment of the front ring
+    (bits 9-15) for a touch ahead of the turning centre, else of the rear ring (bits 1-7); segments are
+    spread over the body's width, segment 1 on the left as ARIA numbers them."""
+    if contact is None:
+        return 0
+    x, y = contact
+    bearing = math.atan2(y, x) if x >= 0 else math.atan2(y, -x)
+    segment = min(BUMPER_SEGMENTS - 1, max(0, int((math.pi / 2 - bearing) / math.pi * BUMPER_SEGMENTS)))
+    return (1 << (9 + segment)) if x >= 0 else (1 << (1 + segment))
+

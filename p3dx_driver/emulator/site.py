@@ -1,8 +1,9 @@
 """The emulated robot placed in a world: walls and walkers it collides with, and what its laser sees.
 
-A :class:`Site` joins the ARCOS emulator and the world model on one timeline. The robot's disc is
-swept against the world at the robot's own time, so it stops at contact and stalls, never tunnelling
-through a thin wall; an emulated scanner asks a :meth:`Site.laser_source` for the truth at the moment
+A :class:`Site` joins the ARCOS emulator and the world model on one timeline. The robot's footprint
+(the polygon of its parameters, :class:`~p3dx_driver.sim.footprint.Footprint`) is swept against the
+world at the robot's own time, turns included, so it stops at contact and stalls, never tunnelling
+through a thin wall, and a rear corner that scrapes a wall in a turn is a contact; an emulated scanner asks a :meth:`Site.laser_source` for the truth at the moment
 of each beam. Both run unchanged under lockstep and under the real-time servers.
 
 A scanner measures in batches (a burst of beams per ray cast, because one cast of many beams costs
@@ -19,12 +20,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig
+from p3dx_driver.emulator.arcos_robot import ArcosEmulator, Contact, EmulatorConfig
 from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
 from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
+from p3dx_driver.sim.footprint import Footprint
 from p3dx_driver.sim.world import World
 
 #: A walker waits while the robot's disc is within this gap (m) in front of it, and within its path's
@@ -47,9 +49,11 @@ class Site:
         self.walkers_yield = walkers_yield
         self._walkers_t = now
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
-        x, y, _ = config.start_pose
-        if bool(self.world_at(now).collides(np.array([x, y]), self.robot.params.radius_m)):
-            raise ConfigError(f"start pose ({x:.2f}, {y:.2f}) puts the robot inside an obstacle")
+        #: The body the world is tested against.
+        self.footprint = self.robot.params.footprint
+        x, y, th = config.start_pose
+        if bool(self.world_at(now).collides_footprint(np.array([x, y, th]), self.footprint)):
+            raise ConfigError(f"start pose ({x:.2f}, {y:.2f}, {th:.2f}) puts the robot inside an obstacle")
 
     def world_at(self, t: float) -> World:
         """The world at emulator time ``t`` (only the walkers move)."""
@@ -67,7 +71,7 @@ class Site:
         if not self._world.people:
             return
         rx, ry, _ = self.robot.true_pose
-        r_robot = self.robot.params.radius_m
+        r_robot = self.footprint.circumradius
         wt = self._walkers_t - dt - self._t0
         people, changed = [], False
         for person in self._world.people:
@@ -91,18 +95,27 @@ class Site:
         """The world now, at the robot's time."""
         return self.world_at(self.robot.now)
 
-    def _free_fraction(self, start: tuple[float, float], end: tuple[float, float], radius: float) -> float:
+    def _free_fraction(self, start: tuple[float, float, float],
+                       end: tuple[float, float, float]) -> tuple[float, Contact]:
         world = self.world_at(self.robot.now)
-        reach = radius + math.hypot(end[0] - start[0], end[1] - start[1])
-        if world.clearance_at(*start) > reach + _CLEAR_MARGIN_M:
-            return 1.0  # nothing within reach of any point of the move: what the sweep would say, unsampled
-        a, b = np.asarray(start), np.asarray(end)
-        free = float(world.sweep(a, b, radius))
-        if free == 0.0 and bool(world.collides(a, radius)):
+        fp = self.footprint
+        dth = abs(float(wrap_angle(end[2] - start[2])))
+        reach = fp.circumradius + math.hypot(end[0] - start[0], end[1] - start[1])
+        if world.clearance_at(start[0], start[1]) > reach + _CLEAR_MARGIN_M:
+            return 1.0, None  # nothing within reach of any point of the move: what the sweep would say, unsampled
+        a, b = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+        free = float(world.sweep_footprint(a, b, fp))
+        if free == 0.0 and bool(world.collides_footprint(a, fp)):
             # Already in contact (a walker ran into us): allow moves that end clear, refuse the rest.
             # (A sweep from a clear start is never 0 unless the first step is blocked, so only then ask.)
-            return 0.0 if bool(world.collides(b, radius)) else 1.0
-        return free
+            return (0.0, _contact_point(world, fp, b)) if bool(world.collides_footprint(b, fp)) else (1.0, None)
+        if free >= 1.0:
+            return 1.0, None
+        # The body touches just past the free fraction: find where, for the bumpers.
+        step = fp.circumradius * dth + math.hypot(*(b[:2] - a[:2]))
+        nudge = min(1.0, free + (world.static_map.resolution / 4) / max(step, 1e-9))
+        touch = a + nudge * np.r_[b[:2] - a[:2], wrap_angle(b[2] - a[2])]
+        return free, _contact_point(world, fp, touch)
 
     def laser_source(self, max_range: float) -> RangeSource:
         """A range source for an emulated scanner of range ``max_range`` mounted on this robot.
@@ -146,3 +159,23 @@ def laser_poses(robot_poses: np.ndarray, params: RobotParams) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([x + c * params.laser_x_m - s * params.laser_y_m, y + s * params.laser_x_m + c * params.laser_y_m,
                      wrap_angle(yaw + params.laser_th_rad)], axis=1)
+
+
+def _contact_point(world: World, footprint: Footprint, pose: np.ndarray) -> Contact:
+    """Where (robot frame) the body at ``pose`` is nearest to a wall cell or a walker: the bumper side."""
+    grid = world.static_map
+    reach = footprint.circumradius + grid.resolution
+    centre = grid.world_to_cell(pose[:2])
+    k = math.ceil(reach / grid.resolution) + 1
+    oy, ox = np.mgrid[-k:k + 1, -k:k + 1]
+    cells = np.stack([oy.ravel(), ox.ravel()], axis=-1) + centre
+    cells = cells[grid.in_bounds(cells)]
+    points = grid.cell_to_world(cells[grid.occupied_mask[cells[:, 0], cells[:, 1]]])
+    if world.people:
+        points = np.concatenate([points, world.people_xy])
+    if len(points) == 0:
+        return None
+    body = footprint.body_points(pose, points)
+    x, y = body[int(np.argmin(footprint.signed_distance(body)))]
+    return float(x), float(y)
+

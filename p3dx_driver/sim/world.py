@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
 
+from p3dx_driver.sim.footprint import Footprint, interpolate_motion
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
 from p3dx_driver.sim.raycast import RayField, cast
 
@@ -198,6 +199,46 @@ class World:
         fraction[blocked[:, 0]] = 0.0
         return fraction.reshape(a.shape[:-1])
 
+    def collides_footprint(self, poses: np.ndarray, footprint: Footprint, *, dynamic: bool = True) -> np.ndarray:
+        """Bool (...,): does the robot's ``footprint`` at ``poses`` (..., 3) touch a wall or a person.
+
+        Exact against the grid's cell squares (see :meth:`Footprint.hits_squares`); poses whose cell the
+        ray field proves farther than the footprint's circumradius from every wall are cleared unsampled.
+        """
+        q = np.asarray(poses, dtype=np.float64)
+        flat = q.reshape(-1, 3)
+        hit = _footprint_hits_cells(self.static_map, self.field, flat, footprint)
+        if dynamic and self.people:
+            xy = self.people_xy
+            for k in range(len(xy)):
+                rel = xy[k] - flat[:, :2]
+                c, s = np.cos(flat[:, 2]), np.sin(flat[:, 2])
+                body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=-1)
+                hit |= footprint.signed_distance(body) <= self.people[k].radius
+        return hit.reshape(q.shape[:-1])
+
+    def sweep_footprint(self, start: np.ndarray, end: np.ndarray, footprint: Footprint, *,
+                        dynamic: bool = True) -> np.ndarray:
+        """Fraction (...,) in [0, 1] of the move ``start -> end`` (poses (..., 3); position linear, heading
+        the short way) the footprint can make before contact; 0.0 when the start already touches.
+
+        Sampled so that no point of the body moves more than a quarter cell between samples, so a
+        corner cannot jump across a one-cell wall while the robot turns.
+        """
+        a = np.asarray(start, dtype=np.float64)
+        b = np.broadcast_to(np.asarray(end, dtype=np.float64), a.shape)
+        a2, b2 = a.reshape(-1, 3), b.reshape(-1, 3)
+        dth = np.abs((b2[:, 2] - a2[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+        travel = np.hypot(*(b2[:, :2] - a2[:, :2]).T) + footprint.circumradius * dth
+        longest = float(travel.max()) if len(a2) else 0.0
+        n = max(2, math.ceil(longest / (self.static_map.resolution / 4)) + 1)
+        f = np.linspace(0.0, 1.0, n)
+        blocked = self.collides_footprint(interpolate_motion(a2, b2, f), footprint, dynamic=dynamic)
+        first = np.argmax(blocked, axis=1)
+        fraction = np.where(blocked.any(axis=1), f[np.maximum(first - 1, 0)], 1.0)
+        fraction[blocked[:, 0]] = 0.0
+        return fraction.reshape(a.shape[:-1])
+
     def clearance_at(self, x: float, y: float, *, dynamic: bool = True) -> float:
         """A lower bound (m) on the distance from the point (x, y) to any wall (and person): the ray field's
         bound for the point's cell, -inf outside the grid (no bound is stored there).
@@ -263,6 +304,37 @@ def _disc_hits_cells(grid: OccupancyMap, field: RayField, xy: np.ndarray, radius
     gap = np.abs(xy[near][:, None, :] - centre) - res / 2
     dist = np.hypot(np.maximum(gap[..., 0], 0), np.maximum(gap[..., 1], 0))
     hit[near] = (occupied & (dist <= radius)).any(axis=1)
+    return hit
+
+
+def _footprint_hits_cells(grid: OccupancyMap, field: RayField, poses: np.ndarray, footprint: Footprint) -> np.ndarray:
+    """Exact footprint-versus-occupied-squares test for poses (N, 3); far poses cleared by the field's bound."""
+    res = grid.resolution
+    reach = footprint.circumradius
+    cells = grid.world_to_cell(poses[:, :2])
+    inside = grid.in_bounds(cells)
+    hit = np.zeros(len(poses), dtype=bool)
+    safe = np.zeros(len(poses), dtype=bool)
+    ij = cells[inside]
+    safe[inside] = field.clearance[ij[:, 0], ij[:, 1]] * res > reach
+    near = np.flatnonzero(~safe)
+    if near.size == 0:
+        return hit
+    k = math.ceil(reach / res) + 1
+    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
+    cand = cells[near][:, None, :] + np.stack([oy.ravel(), ox.ravel()], axis=-1)[None, :, :]
+    valid = grid.in_bounds(cand)
+    cy = np.clip(cand[..., 0], 0, grid.shape[0] - 1)
+    cx = np.clip(cand[..., 1], 0, grid.shape[1] - 1)
+    pose_k, cand_k = np.nonzero(valid & grid.occupied_mask[cy, cx])
+    if pose_k.size == 0:
+        return hit
+    centres = grid.cell_to_world(cand[pose_k, cand_k])
+    # a square farther than the circumradius (plus its half diagonal) from the centre cannot touch
+    close = np.hypot(*(centres - poses[near][pose_k, :2]).T) <= reach + res * math.sqrt(0.5)
+    pose_k, centres = pose_k[close], centres[close]
+    touching = footprint.hits_squares(poses[near], pose_k, centres, 0.5 * res)
+    hit[near[np.unique(pose_k[touching])]] = True
     return hit
 
 

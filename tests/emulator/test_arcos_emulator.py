@@ -146,9 +146,17 @@ def test_seto_head_move_and_encoder_stream() -> None:
     assert len(encoders) == 5 and encoders[-1].left_ticks > 0
 
 
-def test_stall_flags_when_driving_into_a_wall() -> None:
+def test_stall_and_front_bumper_when_driving_into_a_wall() -> None:
     wall_x = 1.0
-    emu = ArcosEmulator(EmulatorConfig(), collision=lambda a, b, r: 1.0 if b[0] + r <= wall_x else max(0.0, (wall_x - r - a[0]) / (b[0] - a[0])))
+    front = EmulatorConfig().start_pose[0] + 0.21  # the footprint reaches 0.21 m ahead of the turning centre
+
+    def wall(a, b):
+        if b[0] + 0.21 <= wall_x:
+            return 1.0, None
+        return max(0.0, (wall_x - 0.21 - a[0]) / (b[0] - a[0])), (0.21, 0.0)
+
+    assert front < wall_x
+    emu = ArcosEmulator(EmulatorConfig(), collision=wall)
     with P3dxRobot(LockstepLink(emu)) as robot:
         robot.handshake()
         robot.enable_motors(True)
@@ -156,7 +164,8 @@ def test_stall_flags_when_driving_into_a_wall() -> None:
         for _ in range(80):
             state = robot.read_state()
         assert state.left_stall and state.right_stall
-        assert emu.true_pose[0] + 0.25 == pytest.approx(wall_x) and emu.collisions == 1
+        assert state.front_bumpers and not state.rear_bumpers
+        assert emu.true_pose[0] + 0.21 == pytest.approx(wall_x) and emu.collisions == 1
         assert emu.ground_truth[-1].stalled and emu.collision_events[0].x < wall_x
 
 

@@ -41,10 +41,29 @@ def test_robot_stops_at_a_thin_wall_and_stalls() -> None:
     site = Site(corridor_with_thin_wall(), EmulatorConfig(start_pose=(0.8, 1.5, 0.0)))
     drive_for(site, 1.0, 0.0, 8.0)  # full speed at a 5 cm wall
     x = site.robot.true_pose[0]
-    assert x < 2.0 - 0.25 + 1e-9  # the disc never crosses, let alone tunnels through
-    assert x > 2.0 - 0.25 - 0.02  # and it stopped at contact, not short of it
+    assert x < 2.0 - 0.21 + 1e-9  # the body (0.21 m ahead of the centre) never crosses, let alone tunnels through
+    assert x > 2.0 - 0.21 - 0.02  # and it stopped at contact, not short of it
     assert site.robot.collisions == 1
     assert any(sample.stalled for sample in site.robot.ground_truth)
+
+
+def test_turn_in_place_scrapes_the_rear_corner_a_disc_would_miss() -> None:
+    """The wall is 0.05 m behind the rear face: 0.35 m from the turning centre, clear of a 0.25 m disc,
+    but the rear corners (0.37 m out) swing into it. The emulator reports the contact and the rear bumper."""
+    wall_x = 2.0
+    x = wall_x + 0.05 + 0.301 + 0.05  # the wall cell spans [2.0, 2.05]: rear face 0.05 m from its far edge
+    site = Site(corridor_with_thin_wall(wall_x), EmulatorConfig(start_pose=(x, 1.5, 0.0)))
+    assert not site.world.collides(np.array([x, 1.5]), 0.3)  # a disc, even of 0.3 m, would turn freely
+    with P3dxRobot(LockstepLink(site.robot)) as robot:
+        robot.handshake()
+        robot.enable_motors(True)
+        robot.drive(0.0, 0.5)
+        rear = False
+        for _ in range(40):
+            state = robot.read_state()
+            rear |= bool(state.rear_bumpers)
+    assert site.robot.collisions >= 1 and rear
+    assert abs(site.robot.true_pose[2]) < 0.5  # stopped early in the turn, at contact
 
 
 def test_robot_can_back_away_from_contact() -> None:
@@ -63,7 +82,7 @@ def test_walker_is_seen_by_the_laser_and_collided_with() -> None:
     assert ahead == pytest.approx(3.5 - 0.25 - 1.0 - 0.021, abs=0.01)  # laser sits 21 mm ahead of the centre
     drive_for(site, 0.5, 0.0, 10.0)
     assert site.robot.collisions == 1
-    assert math.hypot(site.robot.true_pose[0] - 3.5, site.robot.true_pose[1] - 1.5) >= 0.5 - 1e-6
+    assert math.hypot(site.robot.true_pose[0] - 3.5, site.robot.true_pose[1] - 1.5) >= 0.25 + 0.21 - 1e-6
 
 
 @pytest.mark.parametrize("yields", [True, False])
