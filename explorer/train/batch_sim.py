@@ -11,8 +11,9 @@ One :meth:`BatchSim.step`, for all environments at once:
 1. the action chosen ``latency_steps`` periods ago becomes the velocity target;
 2. :func:`~p3dx_driver.sim.kinematics.ramp` and :func:`~p3dx_driver.sim.kinematics.integrate_pose` move the
    robot in ``substeps`` sub-steps under the ARCOS acceleration limits (the emulator's own functions);
-3. the disc is swept along the move against the walls and tested against the people: contact ends the
-   episode (the robot stops at the last free point);
+3. the robot's footprint (the polygon of :mod:`p3dx_driver.params`, as in the emulator) is tested at every
+   sub-step pose against the walls, and against the people at the end: contact ends the episode (the
+   robot stops at the last free sub-step);
 4. people walk, the scanner casts the front 180 deg from its mount, adds Gaussian noise and no-return
    dropouts (``+inf``);
 5. the state contract (:mod:`explorer.policy.state`) builds the observation; done environments restart.
@@ -34,7 +35,8 @@ from explorer.policy import state as contract
 from explorer.train.config import RewardConfig, SimConfig
 from p3dx_driver.sim.kinematics import integrate_pose, ramp
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap, load_map
-from p3dx_driver.sim.world import World, centre_clearance, generate_world
+from p3dx_driver.sim.buildings import training_building
+from p3dx_driver.sim.world import World, centre_clearance
 
 #: Person disc radius (m), as in the world model.
 PERSON_RADIUS_M = 0.25
@@ -59,14 +61,10 @@ class WorldSpec:
 
 
 def procedural_world(seed: int, config: SimConfig) -> WorldSpec:
-    """A :func:`generate_world` office with a size, clutter count and people count drawn from ``seed``."""
-    rng = np.random.default_rng([seed, 17])
-    w0, w1, h0, h1 = config.world_size_m
-    size = (float(rng.uniform(w0, w1)), float(rng.uniform(h0, h1)))
-    n_clutter = int(rng.integers(config.clutter[0], config.clutter[1] + 1))
-    n_people = int(rng.integers(0, config.n_people_max + 1))
-    world = generate_world(seed, size_m=size, n_clutter=n_clutter, n_people=n_people)
-    rows = [np.r_[p.path[0], p.path[-1], p.speed] for p in world.people]
+    """A :func:`~p3dx_driver.sim.buildings.training_building` office: doors of 0.65-1.2 m (at least a
+    third under 0.8 m), thin partitions with open ends, clutter and people, drawn from ``seed``."""
+    world = training_building(seed)
+    rows = [np.r_[p.path[0], p.path[-1], p.speed] for p in world.people[: config.n_people_max]]
     return WorldSpec(f"proc:{seed}", world.static_map, np.array(rows, dtype=np.float64).reshape(-1, 5))
 
 
@@ -175,8 +173,8 @@ class Atlas:
                 self.people[k, : len(p)] = p
                 self.people_valid[k, : len(p)] = True
         rng = np.random.default_rng([seed, 31])
-        # traversable() is exact clearance of cell centres: the robot disc fits there.
-        fits_all = self.world.traversable(config.robot_radius_m)
+        # traversable() is exact clearance of cell centres: the body fits there heading along a passage.
+        fits_all = self.world.traversable(config.footprint.half_width)
         clear_all = self.world.traversable(config.endpoint_clearance_m)
         starts, goals = [], []
         for k, (spec, (oy, ox)) in enumerate(zip(specs, cell_offsets)):
@@ -268,6 +266,7 @@ class BatchSim:
         worlds: np.ndarray | None = None,
     ) -> None:
         self.atlas, self.cfg = atlas, config
+        self.footprint = config.footprint
         self.rew = reward or RewardConfig()
         self.n = config.n_envs
         self.rng = np.random.default_rng([seed, 41])
@@ -321,7 +320,7 @@ class BatchSim:
         self.person_on[idx] = a.people_valid[k]
         # People too close to the start or the waypoint stay out of this episode.
         xy = self._people_xy(idx)
-        clear = PERSON_RADIUS_M + self.cfg.robot_radius_m + 0.3
+        clear = PERSON_RADIUS_M + self.footprint.circumradius + 0.3
         for ref in (self.pose[idx, None, :2], self.goal[idx, None, :]):
             self.person_on[idx] &= np.hypot(*(xy - ref).transpose(2, 0, 1)) > clear
 
@@ -356,29 +355,29 @@ class BatchSim:
             target, self.pending = self.pending, act.copy()
         else:
             target = act
-        x0, y0 = self.pose[:, 0].copy(), self.pose[:, 1].copy()
-        x, y, th = x0, y0, self.pose[:, 2]
+        start = self.pose.copy()
+        x, y, th = start[:, 0], start[:, 1], start[:, 2]
         v, w = self.vel[:, 0], self.vel[:, 1]
         h = cfg.dt_s / cfg.substeps
-        for _ in range(cfg.substeps):
+        track = np.empty((self.n, cfg.substeps, 3))
+        for i in range(cfg.substeps):
             v = ramp(v, target[:, 0], cfg.trans_accel_m_s2, cfg.trans_accel_m_s2, h)
             w = ramp(w, target[:, 1], cfg.rot_accel_rad_s2, cfg.rot_accel_rad_s2, h)
             x, y, th = integrate_pose(x, y, th, v, w, h)
-        start, end = np.c_[x0, y0], np.c_[x, y]
-        frac = self.atlas.world.sweep(start, end, cfg.robot_radius_m, dynamic=False)
-        hit_wall = frac < 1.0
-        end = np.where(hit_wall[:, None], start + frac[:, None] * (end - start), end)
-        self.pose = np.c_[end, th]
+            track[:, i] = np.c_[x, y, th]
+        first_hit = self._first_contact(start, track)
+        hit_wall = first_hit < cfg.substeps
+        stop = np.where(first_hit[:, None] > 0, track[np.arange(self.n), np.maximum(first_hit - 1, 0)], start)
+        self.pose = np.where(hit_wall[:, None], stop, track[:, -1])
+        end = self.pose[:, :2]
         self.vel = np.c_[np.where(hit_wall, 0.0, v), np.where(hit_wall, 0.0, w)]
 
         # People walk unless the step would bring them into the robot (they yield).
         s_new = self.person_s + self.atlas.people[self.world_idx][..., 4] * cfg.dt_s
-        xy_new = self._people_xy(s=s_new)
-        gap = np.hypot(*(xy_new - end[:, None, :]).transpose(2, 0, 1)) - PERSON_RADIUS_M - cfg.robot_radius_m
+        gap = self._body_gap(self._people_xy(s=s_new))
         self.person_s = np.where(gap > PERSON_YIELD_GAP_M, s_new, self.person_s)
         people = self._people_xy()
-        gap = np.hypot(*(people - end[:, None, :]).transpose(2, 0, 1)) - PERSON_RADIUS_M - cfg.robot_radius_m
-        hit_person = ((gap <= 0) & self.person_on).any(axis=1)
+        hit_person = ((self._body_gap(people) <= 0) & self.person_on).any(axis=1)
 
         self.prev_action = act
         self.steps += 1
@@ -424,6 +423,32 @@ class BatchSim:
         }
         self.obs = obs
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
+
+    def _first_contact(self, start: np.ndarray, track: np.ndarray) -> np.ndarray:
+        """(n,) index of the first sub-step pose of ``track`` (n, S, 3) at which the footprint touches a
+        wall, S when none does. Sub-steps are 0.01 s, so no body point moves more than a quarter cell
+        between them at the P3-DX's speeds. Environments the ray field proves clear of every wall over
+        the whole step are not sampled."""
+        n, steps = track.shape[:2]
+        out = np.full(n, steps, dtype=np.int64)
+        world, fp = self.atlas.world, self.footprint
+        grid = world.static_map
+        cells = grid.world_to_cell(start[:, :2])
+        moved = np.hypot(*(track[:, -1, :2] - start[:, :2]).T)
+        bound = world.field.clearance[cells[:, 0], cells[:, 1]] * grid.resolution
+        near = np.flatnonzero(bound <= fp.circumradius + moved + 1e-6)
+        if near.size == 0:
+            return out
+        blocked = world.collides_footprint(track[near], fp, dynamic=False)
+        out[near] = np.where(blocked.any(axis=1), np.argmax(blocked, axis=1), steps)
+        return out
+
+    def _body_gap(self, people_xy: np.ndarray) -> np.ndarray:
+        """(n, P) gap (m) between each person's disc and the robot's footprint at its current pose."""
+        rel = people_xy - self.pose[:, None, :2]
+        c, s = np.cos(self.pose[:, 2])[:, None], np.sin(self.pose[:, 2])[:, None]
+        body = np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], axis=-1)
+        return self.footprint.signed_distance(body.reshape(-1, 2)).reshape(rel.shape[:2]) - PERSON_RADIUS_M
 
     # ---------------------------------------------------------------------------------------- sensing
     def scan(self, pose: np.ndarray, people_xy: np.ndarray, person_on: np.ndarray) -> np.ndarray:

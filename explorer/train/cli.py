@@ -27,11 +27,10 @@ EVAL_PROCEDURAL_WORLDS = 16
 
 
 def _default_map_dir() -> Path | None:
-    """The dev map worlds (``shared/worlds``) next to, or one level above, the working copy, if present."""
-    for candidate in (Path("shared/worlds"), Path(__file__).resolve().parents[3] / "shared" / "worlds"):
-        if candidate.is_dir() and any(candidate.glob("*.yaml")):
-            return candidate
-    return None
+    """The bundled dev map worlds (:data:`p3dx_driver.sim.world_spec.BUNDLED_WORLDS`)."""
+    from p3dx_driver.sim.world_spec import BUNDLED_WORLDS
+
+    return BUNDLED_WORLDS if any(BUNDLED_WORLDS.glob("*.yaml")) else None
 
 
 def evaluate_onnx(
@@ -147,7 +146,7 @@ def eval_cmd(
     model: Path = typer.Option(MODELS_DIR / "td3_actor.onnx", help="ONNX model (its card is the .json next to it)."),
     episodes: int = typer.Option(500, min=1, help="Episodes, spread evenly over the worlds."),
     seed: int = typer.Option(0, help="Episode and sensor-noise seed."),
-    maps: Path | None = typer.Option(None, help="Directory of map_server maps to add (default: shared/worlds if present)."),
+    maps: Path | None = typer.Option(None, help="Directory of map_server maps to add (default: the bundled dev worlds)."),
     no_maps: bool = typer.Option(False, "--no-maps", help="Procedural worlds only."),
     procedural: int = typer.Option(EVAL_PROCEDURAL_WORLDS, min=0, help="Procedural evaluation worlds."),
     write_card: bool = typer.Option(False, help="Store the result in the model card's 'evaluation' field."),

@@ -13,11 +13,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from explorer.policy import state as contract
+from p3dx_driver.params import KNOWN_ROBOTS
+from p3dx_driver.sim.footprint import Footprint
 
 
 @dataclass(frozen=True)
 class SimConfig:
     """The batch simulator: robot, scanner, episodes, worlds."""
+
+    @property
+    def footprint(self) -> Footprint:
+        """The colliding body, from the robot's parameters."""
+        return KNOWN_ROBOTS[self.robot_subclass].footprint
 
     n_envs: int = 128
     """Environments stepped together in one numpy state."""
@@ -31,8 +38,9 @@ class SimConfig:
     """Translational acceleration = deceleration limit (m/s^2): ARCOS/MotionLimits working value."""
     rot_accel_rad_s2: float = math.radians(100.0)
     """Rotational acceleration = deceleration limit (rad/s^2): ARCOS/MotionLimits working value."""
-    robot_radius_m: float = 0.25
-    """Collision disc radius (m): the P3-DX's 250 mm radius (p3dx_driver.params)."""
+    robot_subclass: str = "p3dx-sh"
+    """The robot whose footprint collides (p3dx_driver.params): the same polygon the emulator's truth, the
+    planner and the supervisor use (P3-DX: 0.425 m wide, 0.21 m ahead of the turning centre, 0.301 m behind)."""
     laser_x_m: float = 0.021
     """Laser mount ahead of base_link (m), from the p3dx-sh params file."""
     beams_per_rev: int = 360
@@ -60,9 +68,8 @@ class SimConfig:
     """Walking people (0.25 m discs) per world: 0..n_people_max, 0.4-1.2 m/s out-and-back; they pause rather
     than come within 0.3 m of the robot (batch_sim.PERSON_YIELD_GAP_M), so a contact is the robot's move."""
     world_size_m: tuple[float, float, float, float] = (6.0, 12.0, 5.0, 10.0)
-    """Procedural world interiors: width in [w0, w1] m, height in [h0, h1] m (generate_world's size_m)."""
-    clutter: tuple[int, int] = (4, 14)
-    """Clutter pieces per procedural world, uniform in this range."""
+    """Cave world interiors: width in [w0, w1] m, height in [h0, h1] m (the offices draw the same range,
+    :func:`p3dx_driver.sim.buildings.training_params`)."""
     cave_every: int = 4
     """Every cave_every-th procedural world is an irregular "cave" (smoothed random blobs) instead of an office;
     0 for offices only."""

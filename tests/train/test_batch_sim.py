@@ -106,7 +106,21 @@ def test_collision_stops_at_contact() -> None:
         if term[0]:
             break
     assert term[0]
-    assert max(xs) < 4.0 - 0.25  # never inside the wall
+    assert 4.0 - 0.21 - 0.01 < max(xs) < 4.0 - 0.21  # the body's front (0.21 m ahead) stops at the wall, not in it
+
+
+def test_turn_in_place_collides_with_the_rear_corner() -> None:
+    """The wall is 0.05 m behind the rear face, outside the old 0.25 m disc; the rear corners (0.37 m from
+    the turning centre) hit it when the robot turns in place: the same polygon as the emulator's truth."""
+    spec = box_world(walls=[(4.0, 0.0, 4.2, 8.0)])
+    sim = make(spec, quiet(), (4.2 + 0.301 + 0.05, 4.0, 0.0), (8.0, 4.0))
+    collided = False
+    for _ in range(40):
+        _, _, term, _, info = sim.step(np.array([[0.0, 1.0]]))
+        if term[0]:
+            collided = bool(info["collision"][0])
+            break
+    assert collided
 
 
 def test_success_and_reward() -> None:
