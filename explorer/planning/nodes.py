@@ -3,21 +3,33 @@
 GDAE keeps three lists (fact sheet 3.3-3.4): open nodes the robot may still go to, closed (visited) nodes
 that record where it has been, and deleted nodes that turned out to sit on an obstacle. New POIs are
 accepted only away from all of them, so a corridor seen scan after scan does not pile up hundreds of
-nodes. Two departures from the released code, both for the mission's sake:
+nodes. Departures from the released code, all for the mission's sake:
 
 * The global goal is not an open node and is never deleted. The released code deletes it like any node
   when a laser hit lands near it, after which an unreachable-looking goal is silently forgotten and the
   robot explores forever. Here the goal is *suspended* when it is blocked or fails as a waypoint, and
-  comes back whenever a new POI is accepted (new knowledge is a reason to try again).
+  comes back when there is a reason to try again: a new POI is accepted or a target reached (new
+  knowledge), the planner's map within ``retry_radius`` of the goal changed, or the robot comes within
+  ``retry_radius`` of it (it may see a way in from there).
+* A node the planner finds no path to is *parked*, not deleted: "no path on this map" is not "no path",
+  and a map still being built says the first far too often. A parked node stays in the open list (so the
+  vicinity rules, laser-hit deletions and visits still apply to it) but is no candidate until the
+  planner's map near it changes. A node that failed ``max_plan_failures`` times is deleted for good: a
+  map that flickers near it (a wall cell at the occupancy threshold) must not bring it back forever.
+  Map frontiers that fail to plan are parked the same way (:attr:`NodeMemory.parked_frontiers`).
 * A waypoint is dropped for lack of *progress* (its distance did not shrink for N cycles), not for
   time since selection, and it goes to the deleted list so the same spot is not re-proposed at once.
 
-When no open node is left and the goal is suspended, the goal is unreachable: :meth:`exhausted` says so
-and Algorithm 1 ends there instead of spinning in place for a POI that never comes.
+The memory does not know the costmap: what "the map near a point" is, is a *signature* the caller
+computes (see :func:`explorer.planning.step.map_signature`) and hands to :meth:`NodeMemory.wake`.
+:meth:`exhausted` says when no node is left to try and the goal is suspended; Algorithm 1 then falls back
+to the map's frontiers, and only ends once none of those is reachable either.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,6 +59,17 @@ class NodeParams:
     :ivar reselect_period: the target is re-chosen every this many cycles. 50 (``update_rate``).
     :ivar seed_ahead: the first node, this far ahead of the start pose (m). 4.5 m (the released code
         seeds (4.5, 0) in the map frame, i.e. ahead of a robot that starts at the origin facing +x).
+    :ivar retry_radius: a parked node or frontier, or the suspended goal, is tried again when the
+        planner's map within this of it changed; the suspended goal also when the robot comes this close
+        (m). Ours: 3 m, a few robot lengths: what the robot sees from there decides whether a way in exists.
+    :ivar max_plan_failures: a node (or a frontier spot) the planner failed to reach this many times,
+        each time after the map near it changed, is deleted for good. Ours: 3; it bounds the retries
+        where the map flickers.
+    :ivar look_around_turn: no mission ends unreachable before the robot's scans have swept this much
+        heading (rad): its turning since the start plus the scanner's field of view ... Ours: a full
+        turn, so a robot with a 180 deg scanner that starts facing a wall has seen behind it first.
+    :ivar look_around_travel: ... or it has travelled this far (m). Ours: 1 m; by then it has seen
+        beyond its start.
     """
 
     node_vicinity: float = 2.5
@@ -64,11 +87,17 @@ class NodeParams:
     min_progress: float = 0.25
     reselect_period: int = 50
     seed_ahead: float = 4.5
+    retry_radius: float = 3.0
+    max_plan_failures: int = 3
+    look_around_turn: float = 2.0 * math.pi
+    look_around_travel: float = 1.0
 
     def __post_init__(self) -> None:
         if min(self.trail_period, self.max_open, self.max_visited, self.max_deleted,
-               self.no_progress_cycles, self.reselect_period) < 1:
+               self.no_progress_cycles, self.reselect_period, self.max_plan_failures) < 1:
             raise ConfigError("periods, counts and caps must be >= 1")
+        if min(self.retry_radius, self.look_around_turn, self.look_around_travel) < 0:
+            raise ConfigError("retry_radius and the look-around thresholds must be >= 0")
 
 
 def _empty() -> np.ndarray:
@@ -83,10 +112,73 @@ def _near_any(points: np.ndarray, nodes: np.ndarray, radius: float) -> np.ndarra
     return (d2 <= radius * radius).any(axis=1)
 
 
+def _rows_in(points: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """Bool (len(points),): which points are, exactly, one of ``nodes`` (a sort, not a distance matrix:
+    it runs on every scan's POIs against hundreds of nodes)."""
+    if len(nodes) == 0 or len(points) == 0:
+        return np.zeros(len(points), dtype=bool)
+    return np.isin(points[:, 0] + 1j * points[:, 1], nodes[:, 0] + 1j * nodes[:, 1])
+
+
 def _push(nodes: np.ndarray, new: np.ndarray, cap: int) -> np.ndarray:
     """Append ``new`` (K, 2) and keep the newest ``cap`` rows (FIFO)."""
     out = np.concatenate([nodes, np.asarray(new, dtype=np.float64).reshape(-1, 2)])
     return out[-cap:]
+
+
+#: Signature of the map near each of K points, (K, S) int64: equal rows mean "unchanged near it".
+Signature = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Parked:
+    """Targets the planner found no path to, each waiting for the map near it to change.
+
+    :ivar points: (P, 2) where they are, oldest first.
+    :ivar signatures: (P, S) int64: the map near each when its plan last failed.
+    :ivar failures: (P,) plan failures so far.
+    :ivar waiting: (P,) bool: the map near it has not changed since its last failure, so planning to it
+        again would fail again; False once it has (it may be tried).
+    """
+
+    points: np.ndarray = field(default_factory=_empty)
+    signatures: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int64))
+    failures: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    waiting: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def fail(self, point: np.ndarray, signature: np.ndarray, radius: float, cap: int) -> int:
+        """Record a failed plan to ``point`` with the map's ``signature`` near it now; returns its
+        failures so far. The entry within ``radius`` counts it (a frontier's point moves a little as its
+        cluster grows), else a new one does; at most ``cap`` entries are kept (FIFO)."""
+        q = np.asarray(point, dtype=np.float64).reshape(2)
+        sig = np.asarray(signature, dtype=np.int64).reshape(1, -1)
+        d = np.hypot(self.points[:, 0] - q[0], self.points[:, 1] - q[1]) if len(self.points) else np.zeros(0)
+        if len(d) and float(d.min()) <= radius:
+            i = int(np.argmin(d))
+            self.signatures[i], self.waiting[i] = sig[0], True
+            self.failures[i] += 1
+            return int(self.failures[i])
+        self.points = np.concatenate([self.points, q[None]])[-cap:]
+        self.signatures = np.concatenate([self.signatures.reshape(-1, sig.shape[1]), sig])[-cap:]
+        self.failures = np.append(self.failures, 1)[-cap:]
+        self.waiting = np.append(self.waiting, True)[-cap:]
+        return 1
+
+    def wake(self, signature: Signature) -> None:
+        """Entries whose map changed stop waiting. Only waiting entries are looked at: the others
+        are free to be tried already."""
+        idx = np.nonzero(self.waiting)[0]
+        if len(idx):
+            self.waiting[idx] = (signature(self.points[idx]) == self.signatures[idx]).all(axis=1)
+
+    def waiting_points(self) -> np.ndarray:
+        """(W, 2): the entries that may not be tried yet."""
+        return self.points[self.waiting]
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Forget the entries where ``mask`` (P,) is False."""
+        self.points, self.signatures = self.points[mask], self.signatures[mask]
+        self.failures, self.waiting = self.failures[mask], self.waiting[mask]
 
 
 @dataclass
@@ -99,7 +191,14 @@ class NodeMemory:
     :ivar visited: (M, 2) visited (closed) nodes.
     :ivar deleted: (K, 2) deleted nodes.
     :ivar reached_targets: (R, 2) targets reached so far (nearest frontier skips these).
-    :ivar goal_suspended: the goal failed or is blocked; it is not a candidate until a new POI arrives.
+    :ivar parked_nodes: open nodes the planner found no path to (see the module notes).
+    :ivar parked_frontiers: frontier points the planner found no path to; the frontier search skips the
+        waiting ones.
+    :ivar goal_suspended: the goal failed or is blocked; it is not a candidate until one of the reasons in
+        the module notes brings it back.
+    :ivar goal_signature: the map near the goal when it was suspended; None until the next selection
+        records it (a suspension for lack of progress happens where no costmap is at hand).
+    :ivar goal_near: the robot was within ``retry_radius`` of the goal last cycle.
     :ivar target: the node (or the goal) currently pursued, or None.
     :ivar target_is_goal: whether ``target`` is the global goal.
     :ivar waypoint: where the local policy is sent now: the target, or a point on the path to it.
@@ -109,6 +208,11 @@ class NodeMemory:
     :ivar since_selection: cycles since the target was last chosen.
     :ivar best_distance: the nearest the robot has come to the target since it was chosen (m).
     :ivar stalled: cycles since the last progress towards the target.
+    :ivar selections: selections made so far.
+    :ivar last_pose: the pose of the last cycle, or None before the first.
+    :ivar turned: how far the robot has turned since the first cycle, all turns added (rad).
+    :ivar travelled: how far it has driven since the first cycle (m).
+    :ivar field_of_view: the widest scan seen (rad).
     """
 
     goal: np.ndarray
@@ -117,7 +221,11 @@ class NodeMemory:
     visited: np.ndarray = field(default_factory=_empty)
     deleted: np.ndarray = field(default_factory=_empty)
     reached_targets: np.ndarray = field(default_factory=_empty)
+    parked_nodes: Parked = field(default_factory=Parked)
+    parked_frontiers: Parked = field(default_factory=Parked)
     goal_suspended: bool = False
+    goal_signature: np.ndarray | None = None
+    goal_near: bool = False
     target: np.ndarray | None = None
     target_is_goal: bool = False
     waypoint: np.ndarray | None = None
@@ -127,6 +235,11 @@ class NodeMemory:
     since_selection: int = 0
     best_distance: float = float("inf")
     stalled: int = 0
+    selections: int = 0
+    last_pose: tuple[float, float, float] | None = None
+    turned: float = 0.0
+    travelled: float = 0.0
+    field_of_view: float = 0.0
 
     @classmethod
     def start(cls, goal: tuple[float, float], start_pose: tuple[float, float, float],
@@ -142,14 +255,17 @@ class NodeMemory:
         """Accept the POIs (K, 2) that respect the vicinity rules; returns how many were accepted.
 
         POIs are taken one by one, so two candidates from the same scan closer than ``node_vicinity``
-        give one node. Any acceptance lifts a goal suspension.
+        give one node. A parked node still waiting keeps new POIs away only as a deleted one does, as
+        the released code's deletion of it would: a reachable spot beside an unreachable one is still
+        taken. Any acceptance lifts a goal suspension.
         """
         p = self.params
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if len(pts) == 0:
             return 0
-        keep = ~(_near_any(pts, np.concatenate([self.open, self.visited, self.goal[None]]), p.node_vicinity)
-                 | _near_any(pts, self.deleted, p.deleted_node_vicinity))
+        waiting = self._waiting()
+        keep = ~(_near_any(pts, np.concatenate([self.open[~waiting], self.visited, self.goal[None]]), p.node_vicinity)
+                 | _near_any(pts, np.concatenate([self.deleted, self.open[waiting]]), p.deleted_node_vicinity))
         accepted: list[np.ndarray] = []
         for q in pts[keep]:
             if not accepted or not _near_any(q[None], np.array(accepted), p.node_vicinity)[0]:
@@ -158,6 +274,87 @@ class NodeMemory:
             self.open = _push(self.open, np.array(accepted), p.max_open)
             self.goal_suspended = False
         return len(accepted)
+
+    # ------------------------------------------------------------------ plan failures and retries
+    def candidates(self) -> np.ndarray:
+        """(C, 2): the open nodes that may be tried, i.e. all but the parked ones still waiting."""
+        return self.open[~self._waiting()]
+
+    def park_node(self, node: np.ndarray, signature: np.ndarray) -> bool:
+        """The planner found no path to the open ``node``; ``signature`` is the map near it now.
+
+        It waits, still open, until the map near it changes; on its ``max_plan_failures``-th failure it is
+        deleted instead (returns True then). Either way it stops being the target.
+        """
+        q = np.asarray(node, dtype=np.float64)
+        failures = self.parked_nodes.fail(q, signature, 1e-9, self.params.max_open)
+        if self._is_target(q[None]):
+            self._clear_target()
+        if failures < self.params.max_plan_failures:
+            return False
+        self.drop_node(q)
+        return True
+
+    def park_frontier(self, point: np.ndarray, signature: np.ndarray, radius: float) -> bool:
+        """The planner found no path to the frontier at ``point``: as :meth:`park_node`; a frontier spot
+        (the entry within ``radius``) that failed ``max_plan_failures`` times joins the deleted list, which
+        the frontier search skips for good (returns True then)."""
+        q = np.asarray(point, dtype=np.float64)
+        p = self.params
+        if self.parked_frontiers.fail(q, signature, radius, p.max_deleted) < p.max_plan_failures:
+            return False
+        self.parked_frontiers.keep(np.hypot(*(self.parked_frontiers.points - q).T) > radius)
+        self.deleted = _push(self.deleted, q[None], p.max_deleted)
+        return True
+
+    def suspend_goal(self, signature: np.ndarray | None = None) -> None:
+        """The goal is blocked or failed: no candidate until a reason to retry (module notes). Without a
+        ``signature`` of the map near it, the next :meth:`wake` records one."""
+        self.goal_suspended = True
+        self.goal_signature = None if signature is None else np.asarray(signature, dtype=np.int64).copy()
+
+    def wake(self, signature: Signature) -> None:
+        """Bring back what the map changed near: parked nodes and frontiers, the suspended goal.
+
+        ``signature`` maps points (K, 2) to the map near each ((K, S) int64) on the map the next selection
+        plans on. Parked entries of nodes that have left the open list (visited, deleted) are dropped.
+        """
+        self.parked_nodes.keep(_rows_in(self.parked_nodes.points, self.open))
+        self.parked_nodes.wake(signature)
+        self.parked_frontiers.wake(signature)
+        if self.goal_suspended:
+            now = signature(self.goal[None])[0]
+            if self.goal_signature is None:
+                self.goal_signature = now
+            elif not np.array_equal(now, self.goal_signature):
+                self.goal_suspended = False
+
+    def approach_goal(self, robot_xy: np.ndarray) -> bool:
+        """Note whether the robot is within ``retry_radius`` of the goal; coming that close lifts a goal
+        suspension (returns True then: worth a new selection). Cheap: one distance per cycle."""
+        near = float(np.hypot(*(self.goal - np.asarray(robot_xy, dtype=np.float64)))) <= self.params.retry_radius
+        came = near and not self.goal_near
+        self.goal_near = near
+        if came and self.goal_suspended:
+            self.goal_suspended = False
+            return True
+        return False
+
+    def note_pose(self, pose: tuple[float, float, float], field_of_view: float) -> None:
+        """Add this cycle's turn and drive to :attr:`turned` and :attr:`travelled`; ``field_of_view`` is
+        the angle this cycle's scan spans (rad)."""
+        self.field_of_view = max(self.field_of_view, field_of_view)
+        if self.last_pose is not None:
+            x, y, yaw = self.last_pose
+            self.turned += abs(math.remainder(pose[2] - yaw, 2.0 * math.pi))
+            self.travelled += math.hypot(pose[0] - x, pose[1] - y)
+        self.last_pose = (float(pose[0]), float(pose[1]), float(pose[2]))
+
+    def looked_around(self) -> bool:
+        """Whether the robot has seen all around or driven off its start: before that, what the map
+        shows is too little to call the goal unreachable (the robot may just be facing a wall)."""
+        p = self.params
+        return self.turned + self.field_of_view >= p.look_around_turn or self.travelled >= p.look_around_travel
 
     # ------------------------------------------------------------------ removal
     def delete_near_hits(self, hits: np.ndarray, robot_xy: np.ndarray) -> bool:
@@ -241,7 +438,7 @@ class NodeMemory:
         if self.target is None:
             return
         if self.target_is_goal:
-            self.goal_suspended = True
+            self.suspend_goal()
         else:
             i = self._index_of(self.target)
             if i is not None:
@@ -250,7 +447,7 @@ class NodeMemory:
         self._clear_target()
 
     def drop_node(self, node: np.ndarray) -> None:
-        """Delete one open node (e.g. the planner found no path to it)."""
+        """Delete one open node (e.g. the planner failed to reach it too often)."""
         i = self._index_of(np.asarray(node, dtype=np.float64))
         if i is not None:
             self._move_to_deleted(np.array([i]))
@@ -258,18 +455,23 @@ class NodeMemory:
     def set_goal(self, goal: np.ndarray) -> None:
         """Switch to a new global goal: its suspension and the current target are forgotten."""
         self.goal = np.asarray(goal, dtype=np.float64).copy()
-        self.goal_suspended = False
+        self.goal_suspended, self.goal_near = False, False
         self._clear_target()
 
     def exhausted(self) -> bool:
-        """No open node is left and the goal is suspended: nothing remains to try."""
-        return len(self.open) == 0 and self.goal_suspended
+        """No open node may be tried and the goal is suspended: nothing in memory remains to try (the
+        map's frontiers may still; see the module notes)."""
+        return self.goal_suspended and len(self.candidates()) == 0
 
     def reselect_due(self) -> bool:
         """Whether the periodic re-selection is due this cycle (or there is no target)."""
         return self.target is None or self.since_selection >= self.params.reselect_period
 
     # ------------------------------------------------------------------ helpers
+    def _waiting(self) -> np.ndarray:
+        """Bool (N,): which open nodes are parked and still waiting."""
+        return _rows_in(self.open, self.parked_nodes.waiting_points())
+
     def _index_of(self, xy: np.ndarray) -> int | None:
         if len(self.open) == 0:
             return None

@@ -39,21 +39,47 @@ import pyastar2d
 
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.errors import ConfigError
+from p3dx_driver.sim.footprint import Footprint
+
+
+#: Side margin (m) the planner keeps between the body and a wall, on top of half the footprint's width
+#: and half a map cell (distances are to occupied cell centres). 0.0225 m: a 0.65 m door (0.1125 m
+#: each side of a centred P3-DX) stays open even when the map, aligned to the start pose rather than the
+#: building, shows it one cell narrower, at any angle to the 0.1 m planning lattice. Measured on
+#: hospital_narrow: 0.32 m (the first wave's radius) closed every door under 0.8 m, and 0.275 m still
+#: closed a 0.65 m door that the rotated map showed diagonally; the corners are eased toward more room
+#: afterwards (``comfort_clearance``).
+SIDE_MARGIN_M = 0.0225
+#: Margin (m) on the footprint's circumradius within which a cell counts as tight (no room to turn).
+TURN_MARGIN_M = 0.05
+#: Side room (m) a path corner is eased to where there is space: a centred P3-DX's in a 0.65 m door.
+COMFORT_SIDE_M = 0.1125
+#: How far (m) a corner may be moved when it is eased.
+EASE_MAX_M = 0.15
 
 
 @dataclass(frozen=True)
 class PlannerParams:
-    """Planner settings.
+    """Planner settings. :meth:`for_footprint` derives the geometric ones from the robot's body.
 
     :ivar robot_radius: configuration-space radius (m): a planning cell is blocked when an occupied map
-        cell's centre is closer than this to its centre. P3-DX footprint radius 250 mm (AriaCoda
-        ``p3dx-sh.p``) plus 7 cm (ours) so that straight and diagonal steps between free cells keep
-        ``clearance`` (see the module notes); an axis-aligned 0.8 m door always stays open.
-    :ivar clearance: every planned leg keeps at least this from occupied map cell centres (m). Ours:
-        P3-DX radius 0.25 m + half a 0.05 m cell's diagonal (0.0354 m), so a leg keeps 0.25 m from every
-        point of every occupied cell. Must not exceed sqrt(robot_radius^2 - plan_resolution^2 / 2).
-    :ivar plan_resolution: planning cell (m); a whole multiple of the map resolution. Ours: 0.2 m, the
-        coarsest grid that still resolves a 0.8 m door, chosen by measurement.
+        cell's centre is closer than this to its centre. Half the footprint's width (the body drives
+        through a passage along it) plus half a map cell plus :data:`SIDE_MARGIN_M`: the disc is what the
+        robot needs to *pass*; turning needs more, which ``tight_radius`` prices.
+    :ivar clearance: every planned leg keeps at least this from occupied map cell centres (m); the
+        largest a straight or diagonal step between free cells guarantees,
+        sqrt(robot_radius^2 - plan_resolution^2 / 2).
+    :ivar plan_resolution: planning cell (m); a whole multiple of the map resolution. Ours: 0.1 m; at
+        0.2 m a lattice cell may lie 0.1 m off a door's middle, which closes every door under 0.8 m.
+    :ivar tight_radius: a free cell whose centre is closer than this to an occupied centre is tight: the
+        footprint cannot turn in place there (its circumradius plus :data:`TURN_MARGIN_M`).
+    :ivar tight_cost: extra step cost (on top of 1) of a tight cell, so paths keep to the middle of rooms
+        and corridors where the robot can turn, and go through doors rather than along walls.
+    :ivar comfort_clearance: where it can, a path corner is eased this far from occupied centres (m):
+        string pulling puts corners right at wall ends with only ``clearance``, which leaves the body 3 cm
+        from a door jamb, inside the supervisor's clearance band, so the robot would be stopped on the very
+        line it was sent along (measured at a 1 m door of the embedded world). Half the footprint's width
+        plus half a map cell plus 0.1125 m: the side room of a centred P3-DX in a 0.65 m door.
     :ivar unknown_cost: cost factor of crossing an unknown cell (free = 1). Ours: 2.0, so known corridors
         are preferred but a POI in unseen space is still reachable (move_base's ``allow_unknown`` default
         is true); ``math.inf`` makes unknown space impassable.
@@ -61,9 +87,12 @@ class PlannerParams:
         Ours: 0.6 m; the robot brushing a wall, or a POI placed at a laser gap next to one, still plans.
     """
 
-    robot_radius: float = 0.32
-    clearance: float = 0.286
-    plan_resolution: float = 0.2
+    robot_radius: float = 0.26
+    clearance: float = 0.2501
+    plan_resolution: float = 0.1
+    tight_radius: float = 0.4185
+    tight_cost: float = 1.0
+    comfort_clearance: float = 0.35
     unknown_cost: float = 2.0
     snap_radius: float = 0.6
 
@@ -72,9 +101,23 @@ class PlannerParams:
             raise ConfigError("robot_radius, clearance and snap_radius must be >= 0, plan_resolution > 0")
         if not self.unknown_cost >= 1.0:
             raise ConfigError(f"unknown_cost must be >= 1 (or inf), got {self.unknown_cost!r}")
+        if self.tight_cost < 0 or self.tight_radius < 0:
+            raise ConfigError("tight_cost and tight_radius must be >= 0")
         if self.clearance**2 > self.robot_radius**2 - 0.5 * self.plan_resolution**2 + 1e-12:
             raise ConfigError(f"clearance {self.clearance} m is more than a diagonal step between free cells "
                               f"keeps with robot_radius {self.robot_radius} m at {self.plan_resolution} m")
+
+    @classmethod
+    def for_footprint(cls, footprint: Footprint, map_resolution: float = 0.05, **overrides) -> PlannerParams:
+        """The planner for a robot of this body on a map of ``map_resolution`` cells (see the fields)."""
+        res = overrides.get("plan_resolution", cls.plan_resolution)
+        radius = overrides.get("robot_radius",
+                               round(footprint.half_width + 0.5 * map_resolution + SIDE_MARGIN_M, 4))
+        clearance = math.floor(math.sqrt(radius**2 - 0.5 * res**2) * 1e4) / 1e4
+        derived = {"robot_radius": radius, "clearance": clearance,
+                   "tight_radius": round(footprint.circumradius + TURN_MARGIN_M, 4),
+                   "comfort_clearance": round(footprint.half_width + 0.5 * map_resolution + COMFORT_SIDE_M, 4)}
+        return cls(**{**derived, **overrides})
 
 
 @dataclass(frozen=True)
@@ -239,7 +282,9 @@ class _CostmapLayer:
         self.near_spans = _disc_spans((p.clearance + half_diag + 0.5 * _SAMPLE_STEP * p.plan_resolution) / res,
                                       factor, strict=True)
         self.deep_spans = _disc_spans(max(p.clearance - half_diag, 0.0) / res, factor, strict=True)
-        self.coarse_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.near_spans) + factor
+        self.tight_spans = _disc_spans(p.tight_radius / res, factor, strict=True)
+        self.coarse_pad = max(max(abs(v), abs(lo), abs(hi)) for spans in (self.near_spans, self.tight_spans)
+                              for v, lo, hi in spans) + factor
         self.fine_pad = max(max(abs(v), abs(lo), abs(hi)) for v, lo, hi in self.fine_spans) + 1
         self.version = -1
         self.cell_origin: tuple[int, int] | None = None
@@ -326,8 +371,8 @@ class _CostmapLayer:
         cy0, cy1 = max((y0 - r) // f, 0), min(-(-(y1 + r) // f), hc)
         cx0, cx1 = max((x0 - r) // f, 0), min(-(-(x1 + r) // f), wc)
         src = _region(fine_occupied, f * cy0 - r, f * cy1 + r, f * cx0 - r, f * cx1 + r, False)
-        b_sub, n_sub, d_sub = _dilate(src, r, f, [self.coarse_spans, self.near_spans, self.deep_spans],
-                                      (cy1 - cy0, cx1 - cx0))
+        b_sub, n_sub, d_sub, t_sub = _dilate(src, r, f, [self.coarse_spans, self.near_spans, self.deep_spans,
+                                                         self.tight_spans], (cy1 - cy0, cx1 - cx0))
         blocked, wall_near, wall_deep = cm.blocked.copy(), cm.wall_near.copy(), cm.wall_deep.copy()
         blocked[cy0:cy1, cx0:cx1], wall_near[cy0:cy1, cx0:cx1], wall_deep[cy0:cy1, cx0:cx1] = b_sub, n_sub, d_sub
         occ_blocks = _region(fine_occupied, f * cy0, f * cy1, f * cx0, f * cx1, False)
@@ -338,6 +383,7 @@ class _CostmapLayer:
         known[cy0:cy1, cx0:cx1] = _pool_any(known_blocks, f)
         weights = cm.weights.copy()
         wsub = np.where(known[cy0:cy1, cx0:cx1], np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
+        wsub[t_sub] += np.float32(p.tight_cost)
         wsub[blocked[cy0:cy1, cx0:cx1]] = np.inf
         weights[cy0:cy1, cx0:cx1] = wsub
         return Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
@@ -610,6 +656,52 @@ def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def ease_corners(costmap: Costmap, points: np.ndarray, comfort: float) -> np.ndarray:
+    """Move each interior corner of a pulled path away from the walls near it, toward ``comfort``
+    clearance (from occupied cell centres), by at most :data:`EASE_MAX_M`.
+
+    A corner is pushed along the sum of the directions away from the occupied centres within
+    ``comfort``, each weighted by how far inside it lies, and the move is kept only when the corner stays
+    free and both legs into and out of it still keep the planner's clearance; else half the move is
+    tried, else the corner stays. Both ends of the path are never moved.
+    """
+    pts = np.array(points, dtype=np.float64, copy=True)
+    if len(pts) < 3 or comfort <= costmap.clearance:
+        return pts
+    res = costmap.fine_resolution
+    oy, ox = _window_offsets(comfort / res + 1.0)
+    fh, fw = costmap.fine_occupied.shape
+    known_only = costmap.unknown_cost > 1.0
+    for i in range(1, len(pts) - 1):
+        c = pts[i]
+        cy = int(math.floor((c[1] - costmap.origin[1]) / res))
+        cx = int(math.floor((c[0] - costmap.origin[0]) / res))
+        wy, wx = cy + oy, cx + ox
+        inside = (wy >= 0) & (wy < fh) & (wx >= 0) & (wx < fw)
+        wy, wx = wy[inside], wx[inside]
+        occ = costmap.fine_occupied[wy, wx]
+        if not occ.any():
+            continue
+        centres = np.stack([costmap.origin[0] + (wx[occ] + 0.5) * res, costmap.origin[1] + (wy[occ] + 0.5) * res], -1)
+        away = c - centres
+        d = np.hypot(away[:, 0], away[:, 1])
+        close = (d < comfort) & (d > 1e-9)
+        if not close.any():
+            continue
+        push = ((comfort - d[close])[:, None] * away[close] / d[close][:, None]).sum(axis=0)
+        norm = float(np.hypot(*push))
+        if norm < 1e-9:
+            continue
+        step = min(EASE_MAX_M, comfort - float(d.min()))
+        for f in (1.0, 0.5):
+            cand = c + push / norm * step * f
+            if is_free(costmap, cand) and segments_clear(costmap, np.stack([pts[i - 1], cand]),
+                                                         np.stack([cand, pts[i + 1]]), known_only=known_only).all():
+                pts[i] = cand
+                break
+    return pts
+
+
 def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerParams | None = None) -> Path | None:
     """Shortest path start -> goal (world, m) on ``costmap``, or None when the goal is unreachable.
 
@@ -631,7 +723,7 @@ def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerP
         if cells is None:
             return None
     world = costmap.to_world(cells)
-    pulled = string_pull(costmap, world)
+    pulled = ease_corners(costmap, string_pull(costmap, world), p.comfort_clearance)
     start_xy, goal_xy = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     known_only = costmap.unknown_cost > 1.0
     if is_free(costmap, goal_xy):

@@ -17,6 +17,23 @@ and in the benchmarks. The map and the memory are updated in place (see :class:`
 Departures from the released code, each for a reported failure (fact sheet 3.6, 5): the goal is never
 deleted, an unreachable goal ends in :attr:`Outcome.GOAL_UNREACHABLE` instead of endless exploration,
 and the goal in line of sight on the map wins at once instead of competing as a node.
+
+Unreachable only when it is true. A plan that fails on a map still being built proves little, so:
+
+* A mission ends unreachable only when no node may be tried, the goal is suspended (or, for ``nf``, has
+  no path), and no frontier that the robot's footprint can reach is left on the map (a frontier is a
+  known free planning cell next to an unknown one). IDLE falls back to the nearest reachable frontier
+  when its nodes run out.
+* A node, a frontier or the goal that fails to plan is parked, and comes back when the planner's map
+  near it changes (:func:`map_signature`); the goal also when the robot comes near it (see
+  :mod:`explorer.planning.nodes`). Only a change brings a target back, and a node or frontier spot is
+  given up after a few failures, so a sealed room still ends after about one pass over what the robot
+  can reach, with no retrying of the same target on the same map.
+* A frontier search that ran out of A* calls before finding a reachable frontier leaves the rest for the
+  next selection (:attr:`Outcome.SEARCHING`), it is not the end.
+* Nothing ends before the robot has looked around (the first selection never does, nor any before its
+  scans have swept a full turn or it drove off its start), and nothing is judged while the robot stands
+  where the planner cannot place it: it turns in place and looks instead.
 """
 
 from __future__ import annotations
@@ -28,9 +45,9 @@ from enum import Enum
 import numpy as np
 
 from explorer.mapping.occupancy import OccupancyGrid
-from explorer.planning.frontier import FrontierParams, nearest_frontier
+from explorer.planning.frontier import Frontier, FrontierParams, FrontierSearch, search_frontiers
 from explorer.planning.idle import IdleParams, idle_scores
-from explorer.planning.nodes import NodeMemory
+from explorer.planning.nodes import NodeMemory, Signature
 from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
                                     segments_clear, snap_to_free)
 from explorer.planning.poi import PoiParams, extract_pois, laser_pose_in_map, to_map_frame
@@ -45,9 +62,12 @@ class Outcome(str, Enum):
     """What a step decided."""
 
     WAYPOINT = "waypoint"  #: drive to ``Decision.waypoint``
-    SEARCHING = "searching"  #: no target this cycle (every plan failed); turn in place and look
+    #: no target this cycle (the plans tried failed, frontiers are left to try, or the robot has not
+    #: looked around yet): turn in place and look
+    SEARCHING = "searching"
     GOAL_REACHED = "goal_reached"  #: within ``goal_tolerance`` of the goal: stop
-    GOAL_UNREACHABLE = "goal_unreachable"  #: every node is exhausted and the goal is out of reach: stop
+    #: no node is left, no frontier is reachable and the goal is out of reach: stop
+    GOAL_UNREACHABLE = "goal_unreachable"
 
 
 @dataclass(frozen=True)
@@ -80,8 +100,8 @@ class StepParams:
         through the planner (m). 5 m (G/env: the plan is used when the goal is more than 5 m away).
     :ivar leg_reached_radius: a waypoint on a path counts as reached this close, and the next leg is
         planned (m). Ours: 0.5 m, two robot radii; the 1.0 m target radius would skip corners.
-    :ivar max_plan_attempts: candidates tried per cycle when plans fail (ours); each failure deletes that
-        node, so the next cycle continues where this one stopped.
+    :ivar max_plan_attempts: candidates tried per cycle when plans fail (ours); each failure parks that
+        node until the map near it changes, so the next cycle continues where this one stopped.
     :ivar poi: POI rules. :ivar idle: IDLE score. :ivar planner: planner. :ivar frontier: frontier rules.
     """
 
@@ -135,8 +155,10 @@ def observe(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, g
         return Decision(Outcome.GOAL_REACHED, target=goal_xy, reason="goal reached")
 
     memory.cycle += 1
+    memory.note_pose(pose, _field_of_view(scan))
     laser_pose = laser_pose_in_map(pose, p.laser_mount)
-    reselect = memory.delete_near_hits(_hits(scan, laser_pose), robot)
+    reselect = memory.approach_goal(robot)  # a suspended goal is worth a new try from up close
+    reselect |= memory.delete_near_hits(_hits(scan, laser_pose), robot)
     reselect |= memory.visit_near(robot)
     memory.leave_trail(robot)
     if p.strategy == "idle":
@@ -161,67 +183,142 @@ def observe(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, g
 
 def select(grid: OccupancyGrid, memory: NodeMemory, pose: Pose2D, goal: tuple[float, float],
            params: StepParams | None = None) -> Decision:
-    """Choose the next target and the waypoint towards it (the expensive part: costmap and planner)."""
+    """Choose the next target and the waypoint towards it (the expensive part: costmap and planner).
+
+    Never :attr:`Outcome.GOAL_UNREACHABLE` at the first selection of a mission, nor before the robot has
+    looked around (:meth:`NodeMemory.looked_around`): a robot that starts facing a wall has seen too
+    little to say. It gets :attr:`Outcome.SEARCHING` instead, which turns it in place.
+    """
     p = params if params is not None else StepParams()
     goal_xy = np.asarray(goal, dtype=np.float64)
     margin = p.planner.snap_radius + p.planner.robot_radius + p.planner.plan_resolution
     grid.ensure_contains(goal_xy[0] - margin, goal_xy[1] - margin, goal_xy[0] + margin, goal_xy[1] + margin)
-    return _select(grid, memory, np.array(pose[:2], dtype=np.float64), goal_xy, p)
+    first = memory.selections == 0
+    memory.selections += 1
+    decision = _select(grid, memory, np.array(pose[:2], dtype=np.float64), goal_xy, p)
+    if decision.outcome is Outcome.GOAL_UNREACHABLE and (first or not memory.looked_around()):
+        return Decision(Outcome.SEARCHING, target=None, reason=f"looking around first ({decision.reason})")
+    return decision
+
+
+def map_signature(costmap: Costmap, points: np.ndarray, radius: float) -> np.ndarray:
+    """(K, S) int64: the known and blocked planning cells in the square of half-side ``radius`` around
+    each point (K, 2), packed into bits; cells outside the costmap count as unknown and not blocked.
+
+    Whether a target that failed to plan deserves another try: equal signatures mean the planner's map
+    near it is exactly as it was, so the same plan would fail again. The square is anchored to world
+    cells, so the grid growing changes no signature.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    r = int(math.ceil(radius / costmap.resolution))
+    off = np.arange(-r, r + 1)
+    c = costmap.to_cell(pts)
+    iy, ix = c[:, 0, None] + off[None, :], c[:, 1, None] + off[None, :]
+    h, w = costmap.blocked.shape
+    inside = ((iy >= 0) & (iy < h))[:, :, None] & ((ix >= 0) & (ix < w))[:, None, :]
+    cy, cx = np.clip(iy, 0, h - 1)[:, :, None], np.clip(ix, 0, w - 1)[:, None, :]
+    bits = np.concatenate([(costmap.known[cy, cx] & inside).reshape(len(pts), -1),
+                           (costmap.blocked[cy, cx] & inside).reshape(len(pts), -1)], axis=1)
+    packed = np.packbits(bits, axis=1)
+    packed = np.pad(packed, ((0, 0), (0, -packed.shape[1] % 8)))
+    return packed.view(np.int64)
 
 
 def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
             p: StepParams) -> Decision:
     costmap = build_costmap(grid, p.planner)
+    radius = memory.params.retry_radius
+
+    def signature(points: np.ndarray) -> np.ndarray:
+        return map_signature(costmap, points, radius)
+
+    memory.wake(signature)
     aim = _goal_aim(costmap, goal_xy, p)
-    if aim is None:
-        memory.goal_suspended = True
+    if aim is None and not memory.goal_suspended:
+        memory.suspend_goal(signature(goal_xy[None])[0])
     if not memory.goal_suspended and aim is not None and segment_clear(costmap, robot, aim, known_only=True):
         memory.select(goal_xy, is_goal=True, robot_xy=robot)
         memory.waypoint, memory.path = aim.copy(), None
         return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, None, "goal in sight")
+    if snap_to_free(costmap, robot, p.planner.snap_radius) is None:
+        # Every plan would fail for the robot's own sake: that says nothing about the targets.
+        return Decision(Outcome.SEARCHING, target=None, reason="robot off the planning grid")
     if p.strategy == "idle":
-        return _select_idle(grid, costmap, memory, robot, goal_xy, aim, p)
-    return _select_frontier(costmap, memory, robot, goal_xy, aim, p)
+        return _select_idle(grid, costmap, memory, robot, goal_xy, aim, p, signature)
+    return _select_frontier(costmap, memory, robot, goal_xy, aim, p, signature)
 
 
 def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robot: np.ndarray,
-                 goal_xy: np.ndarray, aim: np.ndarray | None, p: StepParams) -> Decision:
+                 goal_xy: np.ndarray, aim: np.ndarray | None, p: StepParams, signature: Signature) -> Decision:
     for _ in range(p.max_plan_attempts):
-        if memory.exhausted():
-            return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="every node exhausted")
-        cands = memory.open if memory.goal_suspended else np.concatenate([memory.open, goal_xy[None]])
+        nodes = memory.candidates()
+        if len(nodes) == 0 and memory.goal_suspended:
+            return _idle_fallback(costmap, memory, robot, goal_xy, p, signature)
+        cands = nodes if memory.goal_suspended else np.concatenate([nodes, goal_xy[None]])
         i = int(np.argmin(idle_scores(cands, robot, goal_xy, grid, p.idle)))
         is_goal = not memory.goal_suspended and i == len(cands) - 1
         target = cands[i].copy()
         route = _route(costmap, robot, aim if is_goal and aim is not None else target, p)
         if route is None:
             if is_goal:
-                memory.goal_suspended = True
+                memory.suspend_goal(signature(goal_xy[None])[0])
             else:
-                memory.drop_node(target)
+                memory.park_node(target, signature(target[None])[0])
             continue
         memory.select(target, is_goal=is_goal, robot_xy=robot)
         memory.waypoint, memory.path = route
         return Decision(Outcome.WAYPOINT, memory.waypoint, target, memory.path, "idle")
     if memory.exhausted():
-        return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="every node exhausted")
+        return _idle_fallback(costmap, memory, robot, goal_xy, p, signature)
     return Decision(Outcome.SEARCHING, target=None, reason="no plan to the best candidates yet")
 
 
+def _idle_fallback(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
+                   p: StepParams, signature: Signature) -> Decision:
+    """IDLE with no node to try and the goal suspended: the nearest reachable frontier, as ``nf`` would,
+    since the POI rules miss openings a frontier shows; unreachable only when none is left."""
+    search = _search_frontiers(costmap, memory, robot, p, signature)
+    if search.best is not None:
+        return _to_frontier(costmap, memory, robot, search.best, p)
+    if search.untried:
+        return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
+    return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no node open, no reachable frontier")
+
+
 def _select_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
-                     aim: np.ndarray | None, p: StepParams) -> Decision:
-    exclude = np.concatenate([memory.deleted, memory.reached_targets])
-    frontier = nearest_frontier(costmap, robot, exclude, p.frontier, p.planner)
-    if frontier is not None:
-        memory.select(frontier.point, is_goal=False, robot_xy=robot)
-        memory.waypoint, memory.path = _waypoint_on(costmap, frontier.path.waypoints, robot, frontier.point, p)
-        return Decision(Outcome.WAYPOINT, memory.waypoint, frontier.point, memory.path, "frontier")
+                     aim: np.ndarray | None, p: StepParams, signature: Signature) -> Decision:
+    search = _search_frontiers(costmap, memory, robot, p, signature)
+    if search.best is not None:
+        return _to_frontier(costmap, memory, robot, search.best, p)
     route = None if memory.goal_suspended or aim is None else _route(costmap, robot, aim, p)
-    if route is None:
-        return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no frontier left, no path to goal")
-    memory.select(goal_xy, is_goal=True, robot_xy=robot)
-    memory.waypoint, memory.path = route
-    return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, memory.path, "goal by path")
+    if route is not None:
+        memory.select(goal_xy, is_goal=True, robot_xy=robot)
+        memory.waypoint, memory.path = route
+        return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, memory.path, "goal by path")
+    if search.untried:
+        return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
+    return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no reachable frontier left, no path to goal")
+
+
+def _search_frontiers(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p: StepParams,
+                      signature: Signature) -> FrontierSearch:
+    """The frontier search, skipping the spots given up or reached and the parked frontiers whose map
+    has not changed, and keeping the target pursued while it is still a reachable frontier; the
+    frontiers it fails to plan to are parked."""
+    exclude = np.concatenate([memory.deleted, memory.reached_targets, memory.parked_frontiers.waiting_points()])
+    prefer = None if memory.target_is_goal else memory.target
+    search = search_frontiers(costmap, robot, exclude, p.frontier, p.planner, prefer)
+    if len(search.failed):
+        for point, sig in zip(search.failed, signature(search.failed)):
+            memory.park_frontier(point, sig, p.frontier.exclude_radius)
+    return search
+
+
+def _to_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, frontier: Frontier,
+                 p: StepParams) -> Decision:
+    memory.select(frontier.point, is_goal=False, robot_xy=robot)
+    memory.waypoint, memory.path = _waypoint_on(costmap, frontier.path.waypoints, robot, frontier.point, p)
+    return Decision(Outcome.WAYPOINT, memory.waypoint, frontier.point, memory.path, "frontier")
 
 
 def _goal_aim(costmap: Costmap, goal_xy: np.ndarray, p: StepParams) -> np.ndarray | None:
@@ -265,7 +362,8 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
     """The path point the local policy is sent to.
 
     G/env takes the first plan point beyond 4 m. Here: the farthest point, at most ``path_lookahead``
-    along the pulled path, that is still in free line of sight on the map from the path's start, so the
+    along the pulled path and never past its first corner farther than ``leg_reached_radius`` from the
+    robot, that is still in free line of sight on the map from the path's start, so the
     local policy is never pointed through a wall corner, not even one it has not seen yet. When that
     point is closer than ``leg_reached_radius`` (the robot stands at a corner), the next corner of the
     path is taken instead when the robot can drive to it straight, else the corner it stands at. "Line of
@@ -277,8 +375,12 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
         return target.copy()
     seg = np.hypot(*np.diff(pts, axis=0).T)
     arc = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.arange(0.0, min(p.poi.path_lookahead, float(arc[-1])), 0.5 * costmap.resolution)
-    s = np.append(s, min(p.poi.path_lookahead, float(arc[-1])))
+    # Never past the first corner the robot has not reached: a chord past it cuts the corner with the
+    # planner's bare clearance, inside the supervisor's band at a door jamb.
+    ahead = np.nonzero(np.hypot(*(pts[1:] - robot).T) > p.leg_reached_radius)[0]
+    horizon = min(p.poi.path_lookahead, float(arc[1 + ahead[0]] if len(ahead) else arc[-1]))
+    s = np.arange(0.0, horizon, 0.5 * costmap.resolution)
+    s = np.append(s, horizon)
     j = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
     frac = np.where(seg[j] > 0, (s - arc[j]) / np.where(seg[j] > 0, seg[j], 1.0), 0.0)
     dense = pts[j] + (pts[j + 1] - pts[j]) * frac[:, None]
@@ -291,7 +393,12 @@ def _lookahead(costmap: Costmap, waypoints: np.ndarray, robot: np.ndarray, targe
         beyond = np.nonzero(arc > s[n_ok - 1])[0]
         j = int(beyond[0]) if len(beyond) else len(pts) - 1
         pick = pts[j]
-        if j > 1 and not segment_clear(costmap, robot, pick, known_only=True):
+        if j > 1 and not segment_clear(costmap, robot, pick, known_only=True) and \
+                float(np.hypot(*(pts[j - 1] - robot))) > p.leg_reached_radius:
+            # Back to the corner the pick lies at, unless the robot already stands there: then that
+            # waypoint would count as reached at once, forever (measured: a robot 4 cm from its corner
+            # in a doorway turned on the spot for a minute); the leg on from that corner is clear by
+            # construction of the pulled path.
             pick = pts[j - 1]
     if float(np.hypot(*(pick - pts[-1]))) < 1e-9:
         return target.copy()
@@ -303,6 +410,15 @@ def _hits(scan: Scan, laser_pose: Pose2D) -> np.ndarray:
     valid = scan.valid
     polar = np.stack([np.asarray(scan.angles)[valid], np.asarray(scan.ranges)[valid]], axis=-1)
     return to_map_frame(polar, laser_pose)
+
+
+def _field_of_view(scan: Scan) -> float:
+    """The angle the scan's beams span (rad): first to last beam plus one beam's spacing."""
+    a = np.asarray(scan.angles, dtype=np.float64)
+    if len(a) < 2:
+        return 0.0
+    span = float(a.max() - a.min())
+    return min(span + span / (len(a) - 1), 2.0 * math.pi)
 
 
 def _goal_visible_fine(grid: OccupancyGrid, robot: np.ndarray, goal_xy: np.ndarray) -> bool:

@@ -121,3 +121,97 @@ def test_reaching_the_target_visits_it():
     assert m.target_reached(np.array([3.1, 0.0]))
     m.finish_target()
     assert len(m.open) == 0 and m.target is None and np.allclose(m.reached_targets, [[4.0, 0.0]])
+
+
+# ---------------------------------------------------------------------- plan failures and retries
+def _signature(value: int):
+    """A map signature that reads the same near every point: ``value`` stands for "the map as it is"."""
+    return lambda points: np.full((len(points), 2), value, dtype=np.int64)
+
+
+def test_a_node_that_fails_to_plan_waits_for_the_map_near_it_to_change():
+    m = _memory()
+    m.add(np.array([[4.0, 0.0], [0.0, 4.0]]))
+    assert not m.park_node(np.array([4.0, 0.0]), _signature(7)(np.zeros((1, 2)))[0])
+    assert len(m.open) == 2 and np.allclose(m.candidates(), [[0.0, 4.0]])
+    m.wake(_signature(7))  # the same map: still waiting
+    assert np.allclose(m.candidates(), [[0.0, 4.0]])
+    m.wake(_signature(8))  # the map near it changed
+    assert len(m.candidates()) == 2
+
+
+def test_a_node_that_keeps_failing_is_deleted_at_the_last_allowed_failure():
+    m = _memory(max_plan_failures=3)
+    m.add(np.array([[4.0, 0.0]]))
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    deleted = []
+    for k in range(3):
+        m.wake(_signature(k))
+        deleted.append(m.park_node(np.array([4.0, 0.0]), np.array([k, k])))
+    assert deleted == [False, False, True] and m.target is None
+    assert len(m.open) == 0 and np.allclose(m.deleted, [[4.0, 0.0]])
+
+
+def test_a_waiting_node_keeps_new_pois_away_only_as_a_deleted_one_does():
+    m = _memory()
+    m.add(np.array([[4.0, 0.0]]))
+    m.park_node(np.array([4.0, 0.0]), np.array([1, 1]))
+    assert m.add(np.array([[4.5, 0.0]])) == 0  # within 0.75 m of it
+    assert m.add(np.array([[5.5, 0.0]])) == 1  # 1.5 m: beside an unreachable spot may be a reachable one
+
+
+def test_parked_entries_go_with_nodes_that_leave_the_open_list():
+    m = _memory()
+    m.add(np.array([[4.0, 0.0]]))
+    m.park_node(np.array([4.0, 0.0]), np.array([1, 1]))
+    m.visit_near(np.array([3.8, 0.0]))
+    m.wake(_signature(1))
+    assert len(m.parked_nodes.points) == 0
+
+
+def test_a_frontier_spot_that_keeps_failing_is_deleted_for_good():
+    m = _memory(max_plan_failures=2)
+    assert not m.park_frontier(np.array([5.0, 0.0]), np.array([1, 1]), radius=1.0)
+    assert np.allclose(m.parked_frontiers.waiting_points(), [[5.0, 0.0]])
+    m.wake(_signature(2))
+    assert len(m.parked_frontiers.waiting_points()) == 0
+    assert m.park_frontier(np.array([5.4, 0.2]), np.array([2, 2]), radius=1.0)  # the same spot, moved a little
+    assert np.allclose(m.deleted, [[5.4, 0.2]]) and len(m.parked_frontiers.points) == 0
+
+
+def test_a_suspended_goal_comes_back_when_the_map_near_it_changes():
+    m = _memory()
+    m.suspend_goal()  # no signature yet: the next look records it
+    m.wake(_signature(1))
+    m.wake(_signature(1))
+    assert m.goal_suspended
+    m.wake(_signature(2))
+    assert not m.goal_suspended
+
+
+def test_a_suspended_goal_comes_back_when_the_robot_comes_near_not_while_it_stays_there():
+    m = _memory(retry_radius=3.0)
+    assert not m.approach_goal(np.array([46.0, 0.0]))
+    m.suspend_goal(np.array([0, 0]))
+    assert m.approach_goal(np.array([47.5, 0.0])) and not m.goal_suspended  # 2.5 m: it came near
+    m.suspend_goal(np.array([0, 0]))
+    assert not m.approach_goal(np.array([48.0, 0.0])) and m.goal_suspended  # still near: no new reason
+    m.approach_goal(np.array([40.0, 0.0]))
+    assert m.approach_goal(np.array([48.0, 0.0])) and not m.goal_suspended  # left and came back
+
+
+def test_the_robot_has_looked_around_once_its_scans_swept_a_full_turn_or_it_drove_off():
+    m = _memory()
+    m.note_pose((0.0, 0.0, 3.0), np.pi)  # a 180 deg scanner
+    m.note_pose((0.0, 0.0, -3.0), np.pi)  # 0.28 rad across the +-pi seam
+    assert not m.looked_around() and abs(m.turned - (2 * np.pi - 6.0)) < 1e-12
+    for k in range(1, 12):
+        m.note_pose((0.0, 0.0, -3.0 + 0.3 * k), np.pi)
+    assert m.looked_around()
+    m360 = _memory()
+    m360.note_pose((0.0, 0.0, 0.0), 2 * np.pi)
+    assert m360.looked_around()
+    moved = _memory()
+    moved.note_pose((0.0, 0.0, 0.0), np.pi)
+    moved.note_pose((1.0, 0.0, 0.0), np.pi)
+    assert moved.looked_around()

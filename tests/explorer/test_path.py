@@ -42,8 +42,35 @@ def test_path_goes_through_a_door_the_robot_fits():
 
 
 def test_a_door_narrower_than_the_robot_is_closed():
-    cm = build_costmap(_room_with_door(0.4))
+    cm = build_costmap(_room_with_door(0.40))  # narrower than the body: closed
     assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 1.0])) is None
+
+
+def test_doors_of_065_m_are_open_wherever_they_fall_on_the_lattice():
+    """A 0.65 m door is 13 map cells, but a map aligned to the start pose may show it as 12 (0.60 m) at
+    any offset against the 0.1 m planning lattice: every such door stays open."""
+    for door in (0.60, 0.65, 0.70):
+        for shift in (0.0, 0.05):
+            grid = _room_with_door(door)
+            if shift:
+                grid = _room_with_door(door)
+                cell = grid.world_to_cell
+                w = cell(np.array([5.0, 0.0]))[1]
+                d0 = cell(np.array([0.0, 3.0]))[0]
+                n = int(round(door / grid.resolution))
+                grid.log_odds[d0:d0 + n + 1, w:w + 2] = -2.0  # the door one cell higher up
+                grid.log_odds[d0, w:w + 2] = 3.0
+            path = plan(build_costmap(grid), np.array([2.0, 1.0]), np.array([8.0, 1.0]))
+            assert path is not None, (door, shift)
+
+
+def test_default_planner_is_the_p3dx_footprint_planner():
+    from p3dx_driver.params import KNOWN_ROBOTS
+
+    derived = PlannerParams.for_footprint(KNOWN_ROBOTS["p3dx-sh"].footprint)
+    assert derived == PlannerParams()
+    assert derived.robot_radius - 0.025 - 0.2125 > 0.02  # the body's side keeps 2 cm from a wall cell
+    assert derived.tight_radius > KNOWN_ROBOTS["p3dx-sh"].footprint.circumradius
 
 
 def test_unknown_space_is_traversable_or_not_per_parameter():
@@ -159,8 +186,10 @@ def test_planned_paths_keep_the_clearance_at_sharp_corners():
         c, s = _min_clearance(_dense(path.waypoints), tree, centres)
         worst_centre, worst_square = min(worst_centre, c), min(worst_square, s)
     assert planned >= 35
-    assert worst_centre >= params.clearance - 1e-9  # 0.286 m from occupied cell centres
-    assert worst_square >= 0.25  # the P3-DX radius from every point of every occupied cell
+    assert worst_centre >= params.clearance - 1e-9  # from occupied cell centres
+    # ... hence at least clearance - half a cell diagonal from every point of every occupied cell, which
+    # leaves the P3-DX's half width (0.2125 m) and a margin on each side
+    assert worst_square >= params.clearance - 0.05 * np.sqrt(0.5) - 1e-9 > 0.2125
 
 
 def test_segment_test_is_exact_against_brute_force():
@@ -216,4 +245,4 @@ def test_clearance_must_fit_a_diagonal_step():
     import pytest
     from p3dx_driver.errors import ConfigError
     with pytest.raises(ConfigError):
-        PlannerParams(robot_radius=0.30, clearance=0.286)
+        PlannerParams(robot_radius=0.26, clearance=0.26)

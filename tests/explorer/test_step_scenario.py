@@ -19,7 +19,8 @@ from p3dx_driver.sim.world import World
 RES = 0.05
 ANGLES = np.linspace(-np.pi / 2, np.pi / 2, 361)  # front 180 deg, as GDAE's fused scan
 STEP_M = 0.25
-ROBOT_RADIUS = 0.25
+#: The follower's disc: half the P3-DX's width, what the planner leaves room for along its legs.
+ROBOT_RADIUS = 0.2125
 
 
 def _world(walls) -> World:
