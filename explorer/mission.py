@@ -28,6 +28,7 @@ import numpy as np
 from explorer.localisation import Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.nodes import NodeMemory
+from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
 from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
 from p3dx_driver.errors import ConnectionLost
@@ -118,9 +119,11 @@ class Mission:
         self.mount: Pose2 = (p.laser_x_m, p.laser_y_m, p.laser_th_rad)
         self.grid = OccupancyGrid()
         self.localiser = Localiser(self.grid, self.mount, LocaliserParams())
+        footprint = p.footprint  # refuses a robot whose parameters give no body
         self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance,
-                                      update_map=False)
-        self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5), robot_radius_m=p.radius_m),
+                                      update_map=False,
+                                      planner=PlannerParams.for_footprint(footprint, self.grid.resolution))
+        self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5), footprint=footprint),
                                            laser_mount=self.mount)
         self.memory: NodeMemory | None = None
         self.on_cycle = on_cycle

@@ -7,22 +7,61 @@ precedence (the first that fires decides; every override is reported with its re
 2. **Contact** (a stall or bumper bit in the SIP): move straight away from it for ``contact_backoff_s``
    (back for a front bumper or a stall while going forward, forward for a rear bumper or a stall while
    reversing), then turn away for ``contact_turn_s``.
-3. **Front obstacle** (GDAE's ``min_in`` 0.62 m): when the policy asks to move forward but a return lies
-   closer than ``front_min_m`` *on the arc the command would sweep*, stop and turn in place (toward the
-   policy's own turn when it asks for one, else toward the side with more room), the direction latched
-   until the way is free.
-4. **Braking envelope** (ours): forward speed is capped so that the robot, a disc of ``robot_radius_m`` plus
-   ``clearance_m``, can stop ``stop_margin_m`` short of the first return on its arc, with one
-   ``latency_s`` of reaction and braking at ``brake_m_s2``.
+3. **Front obstacle** (GDAE's ``min_in``; *off by default*, ``front_min_m = 0``; 0.62 m is GDAE's value):
+   when the policy asks to move forward but a return lies closer than ``front_min_m`` *on the arc the
+   command would sweep*, stop and turn in place (toward the policy's own turn when it asks for one, else
+   toward the side with more room), the direction latched until the way is free. The distance is the
+   travel along the arc until the body polygon plus ``clearance_m`` meets a return, plus the body's
+   ``front`` (so a wall ahead fires at the same range as with GDAE's centre-measured rule). Why off: with
+   a policy trained on the polygon among 0.65-1.2 m doors, the rule fought it at every door it had to
+   turn into, while the braking envelope below already keeps every forward arc stoppable. Measured in
+   the embedded dry-run world: 212 s, 1,220 overrides and one contact with the rule on; 26.7 s, 10
+   overrides and no contact with it off; on hospital_narrow and simple_rooms (12 tasks, IDLE) 12 of 12
+   reached either way, SPL 0.74 against 0.755, in half the wall time.
+4. **Braking envelope** (ours): forward speed is capped so that the robot's footprint plus ``clearance_m``
+   can stop ``stop_margin_m`` short of the first return on its arc, with one ``latency_s`` of reaction and
+   braking at ``brake_m_s2``.
 5. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
    turn if the front is blocked, for ``escape_s``.
-6. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
+6. **Turn blocked** (ours): every turn in place (``|v| <= min_forward_m_s``), the policy's and the
+   supervisor's own (front obstacle, contact turn, stuck escape), is swept with the polygon over the angle
+   the robot would turn in ``turn_window_s`` plus its braking at ``rot_accel_rad_s2``. If a corner would
+   come within the clearance band of a return, the turn is refused: the opposite direction if that one is
+   free (a latched turn, the front-obstacle direction or a manoeuvre's, is flipped with it), else a
+   ``creep_m_s`` straight move, forward if the envelope lets it go at that speed, else backward on the
+   mirrored scan, else zero. The command as finally sent (after the ramps and the envelope) is swept once
+   more and its rotation cut to zero if it is still blocked: the robot may still be spinning the old way.
+7. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
    Slowing down is never ramped here: the firmware's own deceleration does that, and a ramp in the host
    kept a robot rolling at 0.3 m/s into a wall after the policy had asked it to stop (measured).
 
 The braking envelope is then applied once more, to the command as sent, at the speed the robot really
 moves (SIP), on the arc it will follow.
+
+Why a polygon, not a disc: the body is :attr:`SafetyParams.footprint`, the robot's own convex polygon
+(:mod:`p3dx_driver.sim.footprint`, the same shape the emulator calls a collision and the planner leaves
+room for). The P3-DX's turning centre sits forward of the body's middle: its rear corners are 0.37 m from
+it, its front 0.21 m and its sides 0.2125 m. ARIA's 0.25 m disc (0.30 m with the band) let a turn in
+place swing a rear corner into a wall 0.35 m behind the centre, while a 0.37 m disc would close every
+door under 0.84 m. The polygon's swept area is right in both cases: a 0.65 m door leaves 0.1125 m beside
+each side, more than the 0.03 m band (which must stay well under that: at 0.05 m the robot stood for
+minutes at hospital_narrow's 0.65 m doors, lined up to a few centimetres), so it is passed at speed; a turn that
+swings a corner into a wall is refused.
+
+How the sweep is computed: poses are sampled along the arc of ``(v, w)`` every ``arc_step_m`` of travel
+(for a turn in place, every ``arc_step_m`` of the farthest corner's travel) and every return is tested
+against the polygon at every pose: one matrix product of the poses' edge lines with the points gives a
+mitred distance (never more than the true one, so it over-flags only near the corners), and the first
+flagged poses are confirmed with the exact signed distance. Only returns that can be met at all are
+tested: a rotation about the arc's centre keeps every body point's distance to that centre, so they lie in
+the annulus the body spans about it (for a straight move, the strip as wide as the body). An arc is looked
+along for ``arc_horizon_m`` of travel or until the heading has turned ``arc_max_turn_rad``, whichever comes
+first: a tight arc is nearly a turn in place, and the next cycles judge what lies beyond. About 0.2 ms a
+cycle for a 720-beam scan in a corridor (0.75 ms when a blocked turn is replaced), on a slow shared core.
+
+Only what the scanner sees is avoided: a 180 or 270 deg laser gives no returns behind the robot, so a turn
+or a reverse is judged there on nothing (the bumpers and stall detection of rule 2 are the last line).
 
 Departure from GDAE, measured: GDAE judges the *raw* minimum range over +-64 deg, and forces a straight
 squeeze at 0.3 m/s when both sides are within 0.62 m. On a 0.5 m-radius disc path that fires on every door
@@ -30,7 +69,8 @@ jamb the robot clears by 0.3 m: in simple_rooms (1.2 m doors) the raw rule overr
 3676 cycles and the goal room was never entered. Here every distance is measured along the swept arc of
 the robot's own footprint, so a jamb beside the path is not an obstacle and the narrow-passage rule is not
 needed; a wall the arc meets is stopped for just as early. Points already inside the clearance band (the
-robot passing a wall closely) block only motion that would bring them closer still.
+robot passing a wall closely) shrink the band to the closest one's distance, so they block only motion
+that would bring some return closer still.
 
 Thresholds are GDAE's defaults (``GDAM_args``), converted from per-iteration to per-second where GDAE's
 loop was unthrottled.
@@ -38,29 +78,39 @@ loop was unthrottled.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.params import KNOWN_ROBOTS
 from p3dx_driver.robot import RobotState
+from p3dx_driver.sim.footprint import Footprint
 
 Pose2 = tuple[float, float, float]
+
+
+def _p3dx_footprint() -> Footprint:
+    return KNOWN_ROBOTS["p3dx-sh"].footprint
 
 
 @dataclass(frozen=True, slots=True)
 class SafetyParams:
     """Supervisor thresholds (GDAE defaults where GDAE has one)."""
 
-    front_min_m: float = 0.62  # GDAE min_in, measured from the robot's centre along its arc
-    robot_radius_m: float = 0.25  # ARIA's p3dx robotRadius
-    clearance_m: float = 0.05  # kept from walls on top of the radius
+    front_min_m: float = 0.0  # GDAE min_in (0.62 m from the centre along the arc); 0 switches the rule off (module notes)
+    footprint: Footprint = field(default_factory=_p3dx_footprint)  # the body polygon (robot frame)
+    clearance_m: float = 0.03  # kept from returns on top of the polygon: a 0.65 m door leaves 0.1125 m a side
     arc_horizon_m: float = 1.5  # how far along the commanded arc returns are looked for
-    arc_step_m: float = 0.02
+    arc_step_m: float = 0.02  # sampling of the sweep: travel of the centre (arcs) or the farthest corner (turns)
+    arc_max_turn_rad: float = math.pi / 2  # an arc is looked along until its heading has turned this much
     turn_speed: float = 1.0  # rad/s, GDAE's recovery turn
-    min_forward_m_s: float = 0.02  # slower is "turning in place": the front rule leaves it be (the envelope caps it)
+    min_forward_m_s: float = 0.02  # |v| up to this is a turn in place (swept as a rotation)
+    turn_window_s: float = 0.5  # a turn in place is swept over this long at its rate, plus its braking
+    creep_m_s: float = 0.1  # the straight move when no turn in place is free
     contact_backoff_s: float = 1.0
     contact_backoff_speed: float = 0.1
     contact_turn_s: float = 1.0
@@ -76,7 +126,7 @@ class SafetyParams:
     v_max: float = 0.5
     w_max: float = 1.0
     accel_m_s2: float = 0.3  # the firmware's default ramp
-    rot_accel_rad_s2: float = 2.0
+    rot_accel_rad_s2: float = 2.0  # also the rotational braking a turn in place is swept with
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,33 +147,205 @@ def scan_points_in_robot(scan: Scan, laser_mount: Pose2) -> np.ndarray:
     return np.stack([mx + r * np.cos(a + mth), my + r * np.sin(a + mth)], axis=-1)
 
 
-def free_arc_length(points: np.ndarray, v: float, w: float, radius: float, horizon: float, step: float) -> float:
-    """How far (m of travel) the robot can follow the arc of ``(v, w)``, v > 0, before a disc of ``radius``
-    around its centre reaches a point of ``points`` (robot frame); ``horizon`` if nothing is met.
+# ---------------------------------------------------------------------- swept polygon
+# Points and poses are complex numbers here (x + iy; a heading is e^{i theta}): a rigid motion of a whole
+# set is then one multiply, and a complex array viewed as float64 is its (x, y) pairs, free.
 
-    When something is already closer than ``radius`` the disc shrinks to that distance for every point,
-    so passing a wall closely stays allowed while getting any closer to anything is not. Pure; the arc is
-    sampled every ``step``.
+
+@dataclass(frozen=True, eq=False)
+class _Body:
+    """A footprint's edge lines, prepared once: for a body-frame point q (M, 2), ``q @ normals - offsets``
+    is its distance outside each edge's line (M, K) and ``q @ tangents - starts`` its position along each
+    edge, 0 at the edge's first vertex and ``lengths`` at its last."""
+
+    footprint: Footprint
+    normals_c: np.ndarray  # (K,) complex outward unit normals
+    normals: np.ndarray  # (2, K)
+    offsets: np.ndarray  # (K,)
+    tangents: np.ndarray  # (2, K)
+    starts: np.ndarray  # (K,)
+    lengths: np.ndarray  # (K,)
+    half_width: float
+
+
+@functools.lru_cache(maxsize=16)
+def _body(footprint: Footprint) -> _Body:
+    v = footprint.vertices
+    e = np.roll(v, -1, axis=0) - v
+    lengths = np.hypot(e[:, 0], e[:, 1])
+    t = e / lengths[:, None]
+    n = np.stack([t[:, 1], -t[:, 0]], axis=-1)  # outward for counter-clockwise vertices
+    return _Body(footprint, n[:, 0] + 1j * n[:, 1], np.ascontiguousarray(n.T), (n * v).sum(axis=1),
+                 np.ascontiguousarray(t.T), (t * v).sum(axis=1), lengths, footprint.half_width)
+
+
+@functools.lru_cache(maxsize=16)
+def _mirrored(footprint: Footprint) -> Footprint:
+    """The footprint with ahead and behind swapped (x -> -x): the body as seen when reversing."""
+    return Footprint(footprint.vertices * np.array([-1.0, 1.0]))
+
+
+def _signed_distance(body: _Body, q: np.ndarray) -> np.ndarray:
+    """(M,) signed distance of body-frame points q (M, 2) to the polygon, negative inside: the same as
+    :meth:`Footprint.signed_distance`, in fewer array passes (it runs on the control path)."""
+    h = q @ body.normals - body.offsets
+    h_max = h.max(axis=1)  # inside a convex polygon, the signed distance is the largest edge-line distance
+    u = q @ body.tangents - body.starts
+    beyond = u - np.minimum(np.maximum(u, 0.0), body.lengths)  # past either end of the edge
+    return np.where(h_max <= 0.0, h_max, np.sqrt((h * h + beyond * beyond).min(axis=1)))
+
+
+def _within(body: _Body, q: np.ndarray, band: float) -> np.ndarray:
+    """Bool (M,): is the signed distance of body-frame points q (M, 2) under ``band``?"""
+    h = q @ body.normals - body.offsets
+    h_max = h.max(axis=1)
+    if band <= 0.0:
+        return h_max < band
+    u = q @ body.tangents - body.starts
+    beyond = u - np.minimum(np.maximum(u, 0.0), body.lengths)
+    return (h_max <= 0.0) | ((h * h + beyond * beyond).min(axis=1) < band * band)
+
+
+def _first_contact(pc: np.ndarray, heading: np.ndarray, position: np.ndarray, body: _Body, band: float) -> int:
+    """Index of the first pose (heading e^{i theta} (S,), position (S,), complex) at which one of the
+    points ``pc`` (N,) complex, start frame) lies closer than ``band`` to the body, or -1.
+
+    A mitred test first, for all poses and points in one product of the poses' edge lines with the
+    points: the largest edge-line distance, never more than the true distance, so it over-flags only near
+    the corners. The flagged pairs are then confirmed in pose order with the exact distance.
     """
-    if points.size == 0:
-        return horizon
-    d_now = np.hypot(points[:, 0], points[:, 1])
-    near = d_now < horizon + radius
-    pts, d_now = points[near], d_now[near]
-    if pts.size == 0:
-        return horizon
-    r_eff = min(radius, float(d_now.min()) - 1e-3)
-    s = np.arange(step, horizon + 1e-9, step)
-    k = w / v
-    if abs(k) < 1e-6:
-        cx, cy = s, np.zeros_like(s)
-    else:
-        cx, cy = np.sin(k * s) / k, (1.0 - np.cos(k * s)) / k
-    d = np.hypot(pts[None, :, 0] - cx[:, None], pts[None, :, 1] - cy[:, None])
-    hit = np.any(d < r_eff, axis=1)
-    if not hit.any():
-        return horizon
-    return float(s[int(np.argmax(hit))] - step)
+    if pc.size == 0 or heading.size == 0:
+        return -1
+    rot = np.multiply.outer(heading, body.normals_c)  # (S, K) edge normals in the start frame
+    n_poses, k = rot.shape
+    lines = rot.view(np.float64).reshape(n_poses * k, 2)
+    b = (rot * np.conj(position)[:, None]).real + body.offsets
+    pts = pc.view(np.float64).reshape(-1, 2)
+    mitred = (lines @ pts.T - b.reshape(-1, 1)).reshape(n_poses, k, -1).max(axis=1)  # (S, N)
+    flagged = mitred < band
+    rows = np.flatnonzero(flagged.any(axis=1))
+    if rows.size == 0 or band <= 0.0:
+        return int(rows[0]) if rows.size else -1  # inside the polygon the mitred distance is exact
+    start, chunk = 0, 1  # the first flagged pose is nearly always a true contact: confirm it alone first
+    while start < rows.size:
+        rr = rows[start:start + chunk]
+        start, chunk = start + chunk, 2 * chunk
+        bj, bn = np.nonzero(flagged[rr])
+        j = rr[bj]
+        q = (pc[bn] - position[j]) * np.conj(heading[j])
+        hit = _within(body, q.view(np.float64).reshape(-1, 2), band)
+        if hit.any():
+            return int(j[hit].min())
+    return -1
+
+
+class _Sweep:
+    """The returns of one scan that can matter, and the clearance band for them, prepared once a cycle.
+
+    The band is the clearance shrunk to just under the smallest current signed distance of a return,
+    so that a return already inside the band (a wall passed closely) blocks only motion that brings one
+    closer.
+    """
+
+    def __init__(self, points: np.ndarray, footprint: Footprint, clearance: float, reach: float) -> None:
+        pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+        pc = pts.view(np.complex128).ravel()
+        d = np.abs(pc)
+        r = footprint.circumradius
+        keep = d <= reach + r + max(clearance, 0.0)
+        self.pc, self.dist = pc[keep], d[keep]
+        self.body = _body(footprint)
+        self.radius = r
+        self.band = clearance
+        near = self.dist <= r + clearance
+        if near.any():
+            sd = _signed_distance(self.body, self.pc[near].view(np.float64).reshape(-1, 2))
+            self.band = min(clearance, float(sd.min()) - 1e-3)
+        self._memo: dict[tuple, float] = {}
+        self._mirror: _Sweep | None = None
+
+    def mirrored(self) -> _Sweep:
+        """The same returns and band with ahead and behind swapped, and the mirrored body (reversing)."""
+        if self._mirror is None:
+            m = _Sweep.__new__(_Sweep)
+            m.pc, m.dist, m.radius, m.band = -np.conj(self.pc), self.dist, self.radius, self.band
+            m.body = _body(_mirrored(self.body.footprint))
+            m._memo, m._mirror = {}, self
+            self._mirror = m
+        return self._mirror
+
+    def free_arc(self, v: float, w: float, horizon: float, step: float, max_turn: float) -> float:
+        """Travel (m) along the arc of ``(v, w)``, v > 0, before the body meets the band, rounded down to
+        a sample; ``horizon`` if nothing is met within ``horizon`` of travel or ``max_turn`` of heading."""
+        k = w / v
+        straight = abs(k) < 1e-9
+        key = ("arc", 0.0 if straight else k, horizon, step, max_turn)
+        if key in self._memo:
+            return self._memo[key]
+        length = horizon if straight else min(horizon, max_turn / abs(k))
+        s = step * np.arange(1, int(length / step + 1e-9) + 1)
+        pc, m = self.pc, max(self.band, 0.0) + 1e-9
+        vert = self.body.footprint.vertices
+        if straight:
+            heading, position = np.ones(s.size, dtype=np.complex128), s.astype(np.complex128)
+            x, y = pc.real, pc.imag
+            near = ((y >= vert[:, 1].min() - m) & (y <= vert[:, 1].max() + m)
+                    & (x >= vert[:, 0].min() - m) & (x <= length + vert[:, 0].max() + m))
+        else:
+            heading = np.exp(1j * k * s)
+            position = (heading - 1.0) * (-1j / k)
+            # A constant (v, w) is a rotation about the centre (0, 1/k): every body point keeps its
+            # distance to it, so only returns in the annulus the body spans about it can be met, and only
+            # those within reach of the arc's middle.
+            icc = 1j / k
+            rho = np.abs(pc - icc)
+            spans = np.abs(vert[:, 0] + 1j * vert[:, 1] - icc)
+            rho_min = 1.0 / abs(k) - self.body.half_width  # the icc is on the y axis: no body point is nearer
+            mid = (np.exp(0.5j * k * length) - 1.0) * (-1j / k)
+            near = ((rho >= rho_min - m) & (rho <= float(spans.max()) + m)
+                    & (np.abs(pc - mid) <= 0.5 * length + self.radius + m))
+        j = _first_contact(pc[near], heading, position, self.body, self.band)
+        free = horizon if j < 0 else float(j * step)
+        self._memo[key] = free
+        return free
+
+    def free_turn(self, direction: float, max_angle: float, step: float) -> float:
+        """Angle (rad, >= 0) the robot can turn in place toward ``direction`` (its sign) before the body
+        meets the band, rounded down to a sample; ``max_angle`` if nothing is met that far. ``step`` is the
+        farthest corner's travel between samples."""
+        if max_angle <= 0.0:
+            return 0.0
+        key = ("turn", math.copysign(1.0, direction), max_angle, step)
+        if key in self._memo:
+            return self._memo[key]
+        pc = self.pc[self.dist <= self.radius + max(self.band, 0.0) + 1e-9]
+        n = max(1, math.ceil(max_angle * self.radius / step))
+        heading = np.exp(1j * math.copysign(max_angle / n, direction) * np.arange(1, n + 1))
+        j = _first_contact(pc, heading, np.zeros(n, dtype=np.complex128), self.body, self.band)
+        free = max_angle if j < 0 else max_angle * j / n
+        self._memo[key] = free
+        return free
+
+
+def free_arc_length(points: np.ndarray, v: float, w: float, footprint: Footprint, clearance: float,
+                    horizon: float, step: float, max_turn: float = math.pi / 2) -> float:
+    """How far (m of travel) the robot can follow the arc of ``(v, w)``, v > 0, before its ``footprint``
+    plus ``clearance`` reaches a point of ``points`` (robot frame); ``horizon`` if nothing is met within
+    ``horizon`` of travel or ``max_turn`` rad of heading change.
+
+    When something is already closer than ``clearance`` to the body, the band shrinks to that distance for
+    every point, so passing a wall closely stays allowed while getting any closer to anything is not. Pure;
+    the arc is sampled every ``step`` and the result rounded down to a sample.
+    """
+    return _Sweep(points, footprint, clearance, horizon).free_arc(v, w, horizon, step, max_turn)
+
+
+def free_turn_angle(points: np.ndarray, w: float, footprint: Footprint, clearance: float,
+                    max_angle: float, step: float) -> float:
+    """How far (rad) the robot can turn in place toward the sign of ``w`` before its ``footprint`` plus
+    ``clearance`` reaches a point of ``points`` (robot frame); ``max_angle`` if nothing is met. The band
+    shrinks as in :func:`free_arc_length`; ``step`` is the farthest corner's travel between samples."""
+    return _Sweep(points, footprint, clearance, 0.0).free_turn(w, max_angle, step)
 
 
 class SafetySupervisor:
@@ -133,9 +355,11 @@ class SafetySupervisor:
         self.p = params
         self.laser_mount = laser_mount
         self._turn_sign = 0.0
+        self._creep_sign = 0.0
         self._manoeuvre: tuple[str, float, tuple[float, float]] | None = None  # rule, until, command
         self._queued_turn: tuple[float, tuple[float, float]] | None = None
-        self._history: deque[tuple[float, float, float]] = deque()
+        self._history: deque[tuple[float, float, float]] = deque()  # t, x, y relative to _ref
+        self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
         self.events: list[SafetyEvent] = []
@@ -146,14 +370,24 @@ class SafetySupervisor:
 
         The braking envelope is applied last, to the command as it will be sent and at the speed the robot
         is really moving (the SIP's), so neither a ramp limit nor a policy that has just asked to stop while
-        the robot still rolls can carry it into a wall.
+        the robot still rolls can carry it into a wall; then a turn in place as sent is swept once more.
         """
+        p = self.p
         points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
-        rule, command = self._rules(t, action, state, scan, points, pose)
-        command = self._limit(t, command if rule else action)
-        guarded = self._envelope(command, state, points)
+        sweep = _Sweep(points, p.footprint, p.clearance_m, p.arc_horizon_m)
+        rule, command = self._rules(t, action, state, scan, sweep, pose)
+        request, blocked = self._guard_turn(command if rule else action, state, sweep,
+                                            front_blocked=rule in ("front_obstacle", "contact_turn"))
+        if blocked:
+            self._relatch(rule, request)
+            rule = "turn_blocked"
+        command = self._limit(t, request)
+        guarded = self._envelope(command, state, sweep)
         if guarded != command and not rule:
             rule = "braking_envelope"
+        v, w = guarded
+        if abs(v) <= p.min_forward_m_s and w != 0.0 and self._turn_blocked(sweep, w, state):
+            guarded, rule = (v, 0.0), "turn_blocked"  # still turning the blocked way (ramp, or the SIP's rate)
         self._last, self._last_t = guarded, t
         event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
         if event is not None:
@@ -162,7 +396,7 @@ class SafetySupervisor:
 
     # ------------------------------------------------------------------ rules
     def _rules(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
-               points: np.ndarray, pose: Pose2) -> tuple[str, tuple[float, float]]:
+               sweep: _Sweep, pose: Pose2) -> tuple[str, tuple[float, float]]:
         p = self.p
         self._remember(t, pose)
         if state.estop or not state.motors_enabled:
@@ -187,48 +421,97 @@ class SafetySupervisor:
                 self._manoeuvre = ("contact_turn", until2, cmd2)
                 return "contact_turn", cmd2
         v, w = float(action[0]), float(action[1])
-        if v > p.min_forward_m_s and self._free(points, v, w) + p.robot_radius_m < p.front_min_m:
+        if v > p.min_forward_m_s and self._free(sweep, v, w) + p.footprint.front < p.front_min_m:
             if self._turn_sign == 0.0:
                 self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
             return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
         self._turn_sign = 0.0
         if self._stuck(t):
-            ahead = self._free(points, 0.1, 0.0) + p.robot_radius_m
+            ahead = self._free(sweep, 0.1, 0.0) + p.footprint.front
             cmd = (0.0, p.escape_turn) if ahead < 2 * p.front_min_m else (p.escape_speed, 0.0)
             self._manoeuvre = ("stuck_escape", t + p.escape_s, cmd)
             self._history.clear()
             return "stuck", cmd
         return "", action
 
-    def _envelope(self, command: tuple[float, float], state: RobotState, points: np.ndarray) -> tuple[float, float]:
+    def _guard_turn(self, command: tuple[float, float], state: RobotState, sweep: _Sweep, *,
+                    front_blocked: bool = False) -> tuple[tuple[float, float], bool]:
+        """``command``, or what replaces it when it is a turn in place that would bring the body within
+        the clearance band of a return (and True then): the opposite turn, else a straight creep (forward
+        if the envelope lets it go at ``creep_m_s``, else backward; the direction latched while it lasts),
+        else zero.
+
+        When the turn was itself the answer to a blocked front (``front_blocked``: a front obstacle or a
+        contact), the creep goes backward first: creeping on toward what the front rule stopped for, in a
+        doorway too tight to turn in, had the policy and the supervisor take turns for minutes (measured
+        in the embedded dry-run world)."""
+        p = self.p
+        v, w = float(command[0]), float(command[1])
+        if abs(v) > p.min_forward_m_s or w == 0.0 or not self._turn_blocked(sweep, w, state):
+            self._creep_sign = 0.0
+            return command, False
+        if not self._turn_blocked(sweep, -w, state):
+            return (0.0, -w), True
+        order = ([self._creep_sign] if self._creep_sign else []) + ([-1.0, 1.0] if front_blocked else [1.0, -1.0])
+        for sign in order:
+            free = self._free(sweep, p.creep_m_s, 0.0, reverse=sign < 0)
+            if self._braking_speed(free) >= p.creep_m_s:
+                self._creep_sign = sign
+                return (sign * p.creep_m_s, 0.0), True
+        self._creep_sign = 0.0
+        return (0.0, 0.0), True
+
+    def _relatch(self, rule: str, request: tuple[float, float]) -> None:
+        """A latched turn that was flipped stays flipped: the front-obstacle direction, or a manoeuvre's."""
+        w = request[1]
+        if request[0] != 0.0 or w == 0.0:
+            return  # a creep or a stop: the latched turn is tried again next cycle
+        if rule == "front_obstacle":
+            self._turn_sign = math.copysign(1.0, w)
+        elif self._manoeuvre is not None and self._manoeuvre[0] == {"stuck": "stuck_escape"}.get(rule, rule):
+            self._manoeuvre = (self._manoeuvre[0], self._manoeuvre[1], (0.0, w))
+
+    def _turn_blocked(self, sweep: _Sweep, w: float, state: RobotState) -> bool:
+        """Would turning in place at ``w`` (or faster, at the rate the SIP reports, if it turns that way
+        already) for ``turn_window_s`` and then braking bring the body within the band of a return?"""
+        p = self.p
+        rate = abs(w)
+        if state.w * w > 0:
+            rate = max(rate, abs(state.w))
+        angle = rate * p.turn_window_s + rate * rate / (2.0 * p.rot_accel_rad_s2)
+        return sweep.free_turn(w, angle, p.arc_step_m) < angle
+
+    def _envelope(self, command: tuple[float, float], state: RobotState, sweep: _Sweep) -> tuple[float, float]:
         """``command`` with its speed capped by the braking envelope on the arc the robot will follow.
 
         When the robot is already too fast for that arc (it cannot stop on it in time, whatever is
         commanded), the turn rate is changed too: to the nearest of a few candidates on whose arc it can
         still stop, else to the one whose arc stays free longest. Braking while turning into a wall is how
         a stop-and-turn at speed became a collision (measured in simple_rooms).
-        Reversing is judged the same way on the mirrored scan: moving back at (v, w) is moving forward at
-        (-v, -w) with ahead and behind swapped.
+        Reversing is judged the same way on the mirrored scan and body: moving back at (v, w) is moving
+        forward at (-v, -w) with ahead and behind swapped.
         """
         v, w = command
         sign = 1.0 if v > 0 or (v == 0 and state.v >= 0) else -1.0
         moving = max(sign * v, sign * state.v)
         if moving <= 0:
             return command
-        pts = points if sign > 0 else points * np.array([-1.0, 1.0])
-        cap = self._braking_speed(self._free(pts, moving, sign * w))
+        reverse = sign < 0
+        cap = self._braking_speed(self._free(sweep, moving, sign * w, reverse))
         if moving > cap + self.p.steer_tolerance_m_s:
             w_max = self.p.w_max
-            caps = {c: self._braking_speed(self._free(pts, moving, sign * c))
+            caps = {c: self._braking_speed(self._free(sweep, moving, sign * c, reverse))
                     for c in (w, 0.0, 0.5 * w_max, -0.5 * w_max, w_max, -w_max)}
             safe = [c for c, c_cap in caps.items() if c_cap >= moving]
             w = min(safe, key=lambda c: abs(c - w)) if safe else max(caps, key=lambda c: caps[c])
             cap = caps[w]
         return (sign * cap, w) if sign * v > cap else (v, w)
 
-    def _free(self, points: np.ndarray, v: float, w: float) -> float:
+    def _free(self, sweep: _Sweep, v: float, w: float, reverse: bool = False) -> float:
+        """Free travel along the arc of (v > 0, w); ``reverse``: in the mirrored frame (backing up)."""
         p = self.p
-        return free_arc_length(points, v, w, p.robot_radius_m + p.clearance_m, p.arc_horizon_m, p.arc_step_m)
+        return (sweep.mirrored() if reverse else sweep).free_arc(v, w, p.arc_horizon_m, p.arc_step_m,
+                                                                  p.arc_max_turn_rad)
 
     def _braking_speed(self, free_m: float) -> float:
         """The fastest forward speed from which the robot, reacting after ``latency_s``, still stops
@@ -250,16 +533,39 @@ class SafetySupervisor:
         return 1.0 if lmin >= rmin else -1.0
 
     def _remember(self, t: float, pose: Pose2) -> None:
-        self._history.append((t, pose[0], pose[1]))
-        while self._history and self._history[0][0] < t - self.p.stuck_window_s:
-            self._history.popleft()
+        """Keep the positions of the last ``stuck_window_s``, and their running sums (relative to the first
+        one, re-added from scratch now and then so that rounding cannot build up): the stuck test runs
+        every cycle and must not cost a pass over 400 stored poses."""
+        h = self._history
+        if not h:
+            self._ref, self._sums, self._updates = (float(pose[0]), float(pose[1])), [0.0, 0.0, 0.0, 0.0], 0
+        x, y = float(pose[0]) - self._ref[0], float(pose[1]) - self._ref[1]
+        h.append((t, x, y))
+        sums = self._sums
+        sums[0] += x
+        sums[1] += y
+        sums[2] += x * x
+        sums[3] += y * y
+        while h and h[0][0] < t - self.p.stuck_window_s:
+            _, ox, oy = h.popleft()
+            sums[0] -= ox
+            sums[1] -= oy
+            sums[2] -= ox * ox
+            sums[3] -= oy * oy
+        self._updates += 1
+        if self._updates >= 1024:
+            self._sums = [sum(e[1] for e in h), sum(e[2] for e in h),
+                          sum(e[1] ** 2 for e in h), sum(e[2] ** 2 for e in h)]
+            self._updates = 0
 
     def _stuck(self, t: float) -> bool:
         h = self._history
         if not h or t - h[0][0] < 0.875 * self.p.stuck_window_s:  # GDAE: judged once 350 of 400 are stored
             return False
-        xy = np.array([(x, y) for _, x, y in h])
-        return bool(xy[:, 0].std() < self.p.stuck_std_m and xy[:, 1].std() < self.p.stuck_std_m)
+        n = len(h)
+        sx, sy, sxx, syy = self._sums
+        var_x, var_y = sxx / n - (sx / n) ** 2, syy / n - (sy / n) ** 2  # the population variance, as np.std
+        return var_x < self.p.stuck_std_m ** 2 and var_y < self.p.stuck_std_m ** 2
 
     # ------------------------------------------------------------------ limits
     def _limit(self, t: float, command: tuple[float, float]) -> tuple[float, float]:

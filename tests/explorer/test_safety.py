@@ -1,4 +1,5 @@
-"""The safety supervisor, through the real byte path: a policy that drives at a wall is overridden in time."""
+"""The safety supervisor, through the real byte path: a policy that drives at a wall is overridden in time;
+and, on synthetic scans, the rules measured with the robot's own polygon (doors, turns in place)."""
 
 from __future__ import annotations
 
@@ -6,13 +7,18 @@ import math
 
 import numpy as np
 
-from explorer.safety import SafetyParams, SafetySupervisor, free_arc_length, scan_points_in_robot
+from explorer.safety import SafetyParams, SafetySupervisor, free_arc_length, free_turn_angle, scan_points_in_robot
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.open_laser import open_laser
 from p3dx_driver.lasers.scan import Scan
+from p3dx_driver.params import KNOWN_ROBOTS
+
+#: GDAE's stop-and-turn front rule switched on (it is off by default; see explorer.safety).
+GDAE = {"front_min_m": 0.62}
 from p3dx_driver.robot import P3dxRobot
+from p3dx_driver.sim.footprint import Footprint
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
 from p3dx_driver.sim.world import World
 from p3dx_driver.transport.lockstep import LockstepLink
@@ -32,7 +38,7 @@ def test_policy_driving_at_a_wall_is_stopped_before_contact() -> None:
     robot.handshake()
     laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
     laser.start()
-    supervisor = SafetySupervisor()
+    supervisor = SafetySupervisor(SafetyParams(**GDAE))
     robot.enable_motors(True)
     scan = None
     rules = set()
@@ -71,7 +77,7 @@ def open_scan(front: float = 5.0, left: float = 5.0, right: float = 5.0) -> Scan
 
 
 def test_estop_forces_zero() -> None:
-    s = SafetySupervisor()
+    s = SafetySupervisor(SafetyParams(**GDAE))
     cmd, ev = s.filter(0.0, (0.4, 0.2), _state(estop=True), open_scan(), (0, 0, 0))
     assert cmd == (0.0, 0.0) and ev is not None and ev.rule == "estop"
 
@@ -88,7 +94,7 @@ def corridor_scan(half_width: float, end: float = math.inf) -> Scan:
 
 def test_a_door_the_robot_fits_through_is_not_refused() -> None:
     """GDAE's raw 0.62 m rule would stop here (the jambs are 0.45 m off); the swept arc is clear."""
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.4, 0.0), _state(), corridor_scan(0.45), (0, 0, 0))
     assert ev is None and cmd == (0.4, 0.0)
     cmd, ev = s.filter(0.1, (0.4, 1.0), _state(), corridor_scan(0.45), (0, 0, 0))  # but not turning into a jamb
@@ -96,7 +102,7 @@ def test_a_door_the_robot_fits_through_is_not_refused() -> None:
 
 
 def test_wall_on_the_arc_stops_and_turns_toward_the_open_side() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     scan = open_scan(front=0.4, left=3.0, right=1.0)
     cmd, ev = s.filter(0.1, (0.5, 0.0), _state(), scan, (0, 0, 0))
     assert ev.rule == "front_obstacle" and cmd[0] == 0.0 and cmd[1] > 0  # left has more room
@@ -105,7 +111,7 @@ def test_wall_on_the_arc_stops_and_turns_toward_the_open_side() -> None:
 
 
 def test_the_policy_turning_away_from_a_wall_is_let_through() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     scan = corridor_scan(2.0, end=0.6)
     cmd, ev = s.filter(0.0, (0.2, 1.0), _state(), scan, (0, 0, 0))  # a tight left arc that clears the wall
     assert ev is None and cmd == (0.2, 1.0)
@@ -114,18 +120,18 @@ def test_the_policy_turning_away_from_a_wall_is_let_through() -> None:
 
 
 def test_braking_envelope_stops_short_of_the_wall() -> None:
-    p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
+    p = SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100)
     s = SafetySupervisor(p)
-    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(), corridor_scan(3.0, end=0.9), (0, 0, 0))
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(), corridor_scan(3.0, end=0.8), (0, 0, 0))
     assert ev.rule == "braking_envelope"
     v = cmd[0]
-    free = 0.9 - p.robot_radius_m - p.clearance_m
+    free = 0.8 - p.footprint.front - p.clearance_m
     assert 0 < v < 0.5
     assert v * p.latency_s + v * v / (2 * p.brake_m_s2) <= free - p.stop_margin_m + 1e-6
 
 
 def test_contact_backs_off_then_turns() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.5, 0.0), _state(left_stall=True, right_stall=True), open_scan(), (0, 0, 0))
     assert ev.rule == "contact" and cmd[0] < 0
     cmd, ev = s.filter(1.05, (0.5, 0.0), _state(), open_scan(), (0, 0, 0))
@@ -133,13 +139,13 @@ def test_contact_backs_off_then_turns() -> None:
 
 
 def test_stuck_robot_escapes() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     rules = [s.filter(k * 0.1, (0.0, 0.0), _state(), open_scan(), (0.01 * (k % 2), 0.0, 0.0))[1] for k in range(400)]
     assert any(e is not None and e.rule == "stuck" for e in rules)
 
 
 def test_acceleration_is_limited() -> None:
-    s = SafetySupervisor()
+    s = SafetySupervisor(SafetyParams(**GDAE))
     s.filter(0.0, (0.0, 0.0), _state(), open_scan(), (0, 0, 0))
     cmd, _ = s.filter(0.1, (0.5, 0.0), _state(), open_scan(), (0, 0, 0))
     assert cmd[0] <= 0.03 + 1e-9
@@ -148,7 +154,7 @@ def test_acceleration_is_limited() -> None:
 def test_slowing_down_is_never_ramped() -> None:
     """A host-side deceleration ramp kept a robot rolling at 0.3 m/s into a wall after the policy had
     asked to stop; the firmware ramps the stop itself."""
-    s = SafetySupervisor()
+    s = SafetySupervisor(SafetyParams(**GDAE))
     for k in range(30):  # up to full speed in open space
         cmd, _ = s.filter(0.1 * k, (0.5, 0.0), _state(v=min(0.5, 0.03 * k)), open_scan(), (0.05 * k, 0, 0))
     assert cmd[0] == 0.5
@@ -160,24 +166,24 @@ def test_a_robot_still_rolling_is_judged_at_its_real_speed() -> None:
     """The policy asks for 0.45 m/s, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m
     off, too close to stop on the straight arc: the command is changed so that on the arc it follows, at
     the speed the robot really has, it can still stop short of anything."""
-    p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
+    p = SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100, clearance_m=0.05)
     s = SafetySupervisor(p)
     scan = corridor_scan(3.0, end=0.8)
     cmd, ev = s.filter(0.0, (0.45, 0.0), _state(v=0.5), scan, (0, 0, 0))
     assert ev is not None and ev.rule == "braking_envelope" and cmd != (0.45, 0.0)
-    free = free_arc_length(scan_points_in_robot(scan, (0.0, 0.0, 0.0)), 0.5, cmd[1],
-                           p.robot_radius_m + p.clearance_m, p.arc_horizon_m, p.arc_step_m)
+    free = free_arc_length(scan_points_in_robot(scan, (0.0, 0.0, 0.0)), 0.5, cmd[1], p.footprint, p.clearance_m,
+                           p.arc_horizon_m, p.arc_step_m, p.arc_max_turn_rad)
     assert 0.5 * p.latency_s + 0.5**2 / (2 * p.brake_m_s2) <= free - p.stop_margin_m
 
 
 def test_driving_along_a_wall_already_close_is_allowed() -> None:
-    """A wall 0.28 m from the centre (inside the 0.30 m clearance disc): going on beside it is fine,
-    veering into it is not."""
+    """A wall 0.24 m from the centre, 0.0275 m from the body's right side (inside the 0.05 m band): going on
+    beside it is fine, veering into it is not."""
     a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
     with np.errstate(divide="ignore"):
-        r = np.where(np.sin(a) < -1e-9, 0.28 / np.abs(np.sin(a)), np.inf)  # a wall on the right only
+        r = np.where(np.sin(a) < -1e-9, 0.24 / np.abs(np.sin(a)), np.inf)  # a wall on the right only
     scan = Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.3, 0.0), _state(v=0.3), scan, (0, 0, 0))
     assert ev is None and cmd == (0.3, 0.0)
     cmd, ev = s.filter(0.1, (0.3, -0.5), _state(v=0.3), scan, (0, 0, 0))
@@ -185,7 +191,7 @@ def test_driving_along_a_wall_already_close_is_allowed() -> None:
 
 
 def test_contact_while_rolling_forward_never_pushes_on() -> None:
-    s = SafetySupervisor()
+    s = SafetySupervisor(SafetyParams(**GDAE))
     for k in range(3):
         s.filter(0.1 * k, (0.5, 0.0), _state(v=0.03 * k), open_scan(), (0, 0, 0))
     cmd, ev = s.filter(0.3, (0.5, 0.0), _state(v=0.06, front_bumpers=1), open_scan(), (0, 0, 0))
@@ -193,17 +199,208 @@ def test_contact_while_rolling_forward_never_pushes_on() -> None:
 
 
 def test_rear_bump_moves_forward_not_back() -> None:
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     cmd, ev = s.filter(0.0, (0.0, 0.0), _state(rear_bumpers=1), open_scan(), (0, 0, 0))
     assert ev.rule == "contact" and cmd[0] > 0
 
 
 def test_reversing_toward_a_wall_is_braked_too() -> None:
     """Backing up is judged on the mirrored scan: a wall 0.4 m behind caps the reverse speed."""
-    s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
+    s = SafetySupervisor(SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100))
     a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
     with np.errstate(divide="ignore"):
         r = np.where(np.cos(a) < -1e-9, 0.4 / np.abs(np.cos(a)), np.inf)
     scan = Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
     cmd, ev = s.filter(0.0, (-0.3, 0.0), _state(), scan, (0, 0, 0))
     assert ev is not None and -0.3 < cmd[0] <= 0.0
+
+
+# ---------------------------------------------------------------------- the body polygon
+P3DX = KNOWN_ROBOTS["p3dx-sh"].footprint
+FAST = dict(GDAE, accel_m_s2=100, rot_accel_rad_s2=100)  # no ramps: each test sees the rule's own command
+
+
+def segment_scan(segments, beams: int = 720) -> Scan:
+    """A full-circle laser at the robot's centre, ray-cast against wall segments ((x0, y0), (x1, y1))."""
+    a = np.linspace(-math.pi, math.pi, beams, endpoint=False)
+    dx, dy = np.cos(a), np.sin(a)
+    r = np.full(a.shape, np.inf)
+    for (x0, y0), (x1, y1) in segments:
+        ex, ey = x1 - x0, y1 - y0
+        den = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (x0 * ey - y0 * ex) / den
+            u = (x0 * dy - y0 * dx) / den
+        hit = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+        r = np.where(hit, np.minimum(r, t), r)
+    return Scan(0.0, a, np.where(r < 12.0, r, np.inf), 0.15, 12.0)
+
+
+def wall_behind_scan(gap: float) -> Scan:
+    """A wall across the robot's back, ``gap`` behind its rear face."""
+    x = -(P3DX.rear + gap)
+    return segment_scan([((x, -3.0), (x, 3.0))])
+
+
+def disc(radius: float) -> Footprint:
+    """A 64-gon round the turning centre, outside a circle of ``radius``: ARIA's old disc model."""
+    a = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
+    return Footprint(radius / math.cos(math.pi / 64) * np.stack([np.cos(a), np.sin(a)], axis=-1))
+
+
+def brute_free_arc(points, v, w, fp, clearance, horizon, step, max_turn) -> float:
+    """free_arc_length the slow way: every sample pose, every point, Footprint.signed_distance."""
+    band = min(clearance, float(fp.signed_distance(points).min()) - 1e-3) if len(points) else clearance
+    k = w / v
+    length = horizon if abs(k) < 1e-9 else min(horizon, max_turn / abs(k))
+    for j in range(1, int(length / step + 1e-9) + 1):
+        s = j * step
+        th = k * s
+        x, y = (s, 0.0) if abs(k) < 1e-9 else (math.sin(th) / k, (1 - math.cos(th)) / k)
+        if (fp.signed_distance(fp.body_points(np.array([x, y, th]), points)) < band).any():
+            return (j - 1) * step
+    return horizon
+
+
+def test_the_swept_polygon_matches_a_brute_force_sweep() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        points = rng.uniform(-1.5, 1.5, size=(int(rng.integers(20, 60)), 2))
+        points = points[P3DX.signed_distance(points) > 0.005]  # none inside the body; some inside the band
+        band = min(0.05, float(P3DX.signed_distance(points).min()) - 1e-3)
+        v, w = float(rng.uniform(0.05, 0.5)), float(rng.choice([0.0, rng.uniform(-1.0, 1.0)]))
+        fast = free_arc_length(points, v, w, P3DX, 0.05, 1.5, 0.02)
+        assert math.isclose(fast, brute_free_arc(points, v, w, P3DX, 0.05, 1.5, 0.02, math.pi / 2)), (v, w)
+        for direction in (1.0, -1.0):  # and turning in place
+            n = math.ceil(0.75 * P3DX.circumradius / 0.02)
+            hits = [j for j in range(1, n + 1) if (P3DX.signed_distance(
+                P3DX.body_points(np.array([0.0, 0.0, direction * 0.75 * j / n]), points)) < band).any()]
+            brute = 0.75 * (hits[0] - 1) / n if hits else 0.75
+            assert math.isclose(free_turn_angle(points, direction, P3DX, 0.05, 0.75, 0.02), brute)
+
+
+def test_default_params_use_the_p3dx_polygon() -> None:
+    p = SafetyParams(**GDAE)
+    assert np.array_equal(p.footprint.vertices, P3DX.vertices)
+    assert p.clearance_m < (0.65 / 2 - p.footprint.half_width)  # a 0.65 m door leaves room beside the band
+    assert not hasattr(p, "robot_radius_m")
+
+
+def test_a_065_m_door_is_passed_at_speed() -> None:
+    """A 0.65 m gap in a 0.1 m thick wall, centred on the robot: the jambs pass 0.1125 m beside the body's
+    sides, outside the clearance band, so neither the front rule nor the envelope touches the command,
+    from well before the door to half through it."""
+    p = SafetyParams(**FAST)
+    half_gap = 0.325
+    for d in (1.5, 1.0, 0.7, 0.5, 0.3, 0.1, 0.0, -0.1, -0.25):  # the wall's near face, ahead of the centre
+        jambs = [((d, half_gap), (d + 0.1, half_gap)), ((d, -half_gap), (d + 0.1, -half_gap)),
+                 ((d, half_gap), (d, 3.0)), ((d, -half_gap), (d, -3.0)),
+                 ((d + 0.1, half_gap), (d + 0.1, 3.0)), ((d + 0.1, -half_gap), (d + 0.1, -3.0))]
+        s = SafetySupervisor(p)
+        cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.5), segment_scan(jambs), (0, 0, 0))
+        assert ev is None and cmd == (0.5, 0.0), d
+    # The same wall with a door the body fits but its band does not (0.0175 m beside each side) is stopped for.
+    tight = [((0.5, 0.23), (0.5, 3.0)), ((0.5, -0.23), (0.5, -3.0))]
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.5, 0.0), _state(), segment_scan(tight), (0, 0, 0))
+    assert ev is not None and ev.rule == "front_obstacle"
+
+
+def test_a_wall_ahead_triggers_front_obstacle_at_the_same_range_as_before() -> None:
+    """GDAE's 0.62 m from the centre along the arc: the disc rule fired while (wall - radius - clearance)
+    + radius < 0.62, i.e. for a wall nearer than 0.67 m; the polygon rule adds the body's front instead
+    of the radius to the same free travel, so it fires at the same range."""
+    p = SafetyParams(**FAST)
+    limit = p.front_min_m + p.clearance_m
+    for end, fires in ((limit - 0.03, True), (limit - 0.01, True), (limit + 0.02, False), (limit + 0.1, False)):
+        cmd, ev = SafetySupervisor(p).filter(0.0, (0.5, 0.0), _state(), corridor_scan(3.0, end=end), (0, 0, 0))
+        assert (ev is not None and ev.rule == "front_obstacle") == fires, end
+
+
+def test_turning_in_place_with_a_rear_corner_near_a_wall_is_refused() -> None:
+    """The rear corners are 0.368 m from the turning centre: with the wall 0.05 m behind the rear face
+    (0.351 m from the centre) either turn would swing a corner into it. The old 0.25 m disc (0.30 m with
+    the band) would have turned. The open way ahead is taken instead, slowly."""
+    p = SafetyParams(**FAST)
+    scan = wall_behind_scan(0.05)
+    points = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
+    angle = 1.0 * p.turn_window_s
+    assert free_turn_angle(points, 1.0, disc(0.25), p.clearance_m, angle, p.arc_step_m) == angle
+    for w in (1.0, -1.0):
+        assert free_turn_angle(points, w, P3DX, p.clearance_m, angle, p.arc_step_m) < 0.2
+        s = SafetySupervisor(p)
+        cmd, ev = s.filter(0.0, (0.0, w), _state(), scan, (0, 0, 0))
+        assert ev is not None and ev.rule == "turn_blocked" and ev.policy_action == (0.0, w)
+        assert cmd == (p.creep_m_s, 0.0)
+    # Shut in ahead too (0.07 m before the front face): no creep either way is free, so it stops.
+    back, front = -(P3DX.rear + 0.05), P3DX.front + 0.07
+    box = [((back, -3.0), (back, 3.0)), ((front, -3.0), (front, 3.0))]
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, 1.0), _state(), segment_scan(box), (0, 0, 0))
+    assert ev.rule == "turn_blocked" and cmd == (0.0, 0.0)
+    # A wall 0.2 m behind the rear face is clear of the corners: the turn goes through.
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, 1.0), _state(), wall_behind_scan(0.2), (0, 0, 0))
+    assert ev is None and cmd == (0.0, 1.0)
+
+
+def test_a_turn_in_place_already_spinning_into_a_wall_is_cut() -> None:
+    """Whatever the ramp lets out: the robot spins at -1 rad/s (SIP) toward a wall stub by its rear-left
+    corner; the turn as sent is swept at that rate and its rotation cut to zero."""
+    stub = [((-0.30, P3DX.half_width + 0.05), (-0.20, P3DX.half_width + 0.05))]
+    s = SafetySupervisor(SafetyParams(**GDAE))  # default ramps: the command cannot reverse at once
+    s.filter(0.0, (0.0, -1.0), _state(), corridor_scan(3.0), (0, 0, 0))  # open: the turn ramps up
+    cmd, ev = s.filter(0.1, (0.0, -1.0), _state(w=-1.0), segment_scan(stub), (0, 0, 0))
+    assert ev.rule == "turn_blocked" and cmd == (0.0, 0.0)  # the opposite turn, ramped from -1, is still -0.8
+    cmd, ev = s.filter(0.2, (0.0, -1.0), _state(w=0.0), segment_scan(stub), (0, 0, 0))
+    assert ev.rule == "turn_blocked" and 0.0 < cmd[1] <= 0.2 + 1e-9  # and now ramps up the free way
+
+
+def test_the_opposite_turn_is_taken_when_it_is_free() -> None:
+    """A wall stub 0.05 m left of the body's rear half: turning right (clockwise) swings the rear-left
+    corner into it, turning left swings it away."""
+    p = SafetyParams(**FAST)
+    stub = [((-0.30, P3DX.half_width + 0.05), (-0.20, P3DX.half_width + 0.05))]
+    scan = segment_scan(stub)
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, -0.8), _state(), scan, (0, 0, 0))
+    assert ev.rule == "turn_blocked" and cmd == (0.0, 0.8)
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, 0.8), _state(), scan, (0, 0, 0))
+    assert ev is None and cmd == (0.0, 0.8)
+    # The supervisor's own stop-and-turn is swept too, and its latched direction flips with it.
+    s = SafetySupervisor(p)
+    scan = segment_scan(stub + [((0.5, -3.0), (0.5, 3.0))])  # and a wall ahead
+    cmd, ev = s.filter(0.0, (0.5, -0.5), _state(), scan, (0, 0, 0))  # front_obstacle would turn right
+    assert ev.rule == "turn_blocked" and cmd == (0.0, p.turn_speed)
+    cmd, ev = s.filter(0.1, (0.5, -0.5), _state(), scan, (0, 0, 0))
+    assert ev.rule == "front_obstacle" and cmd == (0.0, p.turn_speed)
+
+
+def test_the_contact_turn_is_swept_and_flipped() -> None:
+    """After a front bump the supervisor backs off and turns toward the open side; a stub by the rear
+    corner on that side flips the turn, for the rest of the manoeuvre."""
+    p = SafetyParams(**FAST)
+    stub = [((-0.30, -P3DX.half_width - 0.05), (-0.20, -P3DX.half_width - 0.05))]  # right-rear
+    scan = segment_scan(stub)
+    s = SafetySupervisor(p)
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(front_bumpers=1), scan, (0, 0, 0))
+    assert ev.rule == "contact" and cmd[0] < 0
+    cmd, ev = s.filter(1.05, (0.5, 0.0), _state(), scan, (0, 0, 0))
+    assert ev.rule == "turn_blocked" and cmd == (0.0, -p.turn_speed)  # left (the open side) would hit the stub
+    cmd, ev = s.filter(1.5, (0.5, 0.0), _state(), scan, (0, 0, 0))
+    assert ev.rule == "contact_turn" and cmd == (0.0, -p.turn_speed)
+
+
+def test_a_blind_spot_is_not_avoided() -> None:
+    """A 270 deg scanner sees nothing in the 90 deg behind the robot: a wall there is not known, and a
+    turn in place is let through (the bumpers are the last line)."""
+    full = wall_behind_scan(0.05)
+    blind = Scan(0.0, full.angles, np.where(np.abs(full.angles) > 0.75 * math.pi, np.inf, full.ranges), 0.15, 12.0)
+    cmd, ev = SafetySupervisor(SafetyParams(**FAST)).filter(0.0, (0.0, 1.0), _state(), blind, (0, 0, 0))
+    assert ev is None and cmd == (0.0, 1.0)
+
+
+def test_by_default_a_wall_ahead_is_braked_for_without_stop_and_turn() -> None:
+    """The default supervisor leaves steering to the policy: a wall 0.6 m ahead brings no front_obstacle
+    override, but the braking envelope still caps the speed so the robot can stop short of it."""
+    s = SafetySupervisor()
+    scan = corridor_scan(3.0, end=0.6)
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.5), scan, (0, 0, 0))
+    assert ev is not None and ev.rule == "braking_envelope"
+    assert cmd[0] < 0.5
