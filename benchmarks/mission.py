@@ -1,13 +1,20 @@
-"""Mission figures: the whole stack in lockstep on the dev worlds' tasks, IDLE against nearest frontier.
+"""Mission figures: the whole stack in lockstep on tasks of many worlds, IDLE against nearest frontier.
 
 For each task: success, path length, SPL (success weighted by optimal / actual path length), collisions
-(emulator ground truth), our cycle compute (emulated devices excluded) both on the control path (SIP in
-to command out: ``cycle_*``) and for the whole cycle with the mapping and planning run after the command
-(``cycle_total_*``), the lockstep real-time factor and the time to the first motion command. Prints one
-JSON object; keys carry their units.
+(emulator ground truth, the robot's polygon footprint), our cycle compute (emulated devices excluded)
+both on the control path (SIP in to command out: ``cycle_*``) and for the whole cycle with the mapping
+and planning run after the command (``cycle_total_*``), the lockstep real-time factor and the time to
+the first motion command. Two honesty checks per run: a *false reached* (the mission said reached, the
+truth is farther than 0.75 m from the goal), and an *unreachable with a frontier left* (the mission
+gave up while its own final map still held a frontier the planner reaches). Prints one JSON object;
+keys carry their units.
 
-Run: ``python benchmarks/mission.py [--worlds simple_rooms,cave] [--tasks 2] [--strategies idle,nf] [--realistic]``
-(the full set, 4 worlds x 6 tasks x 2 strategies, takes about half an hour on 2 cores).
+Sets: ``dev`` (the five bundled dev worlds, 6 tasks each) and ``gen`` (the generalisation set:
+procedural buildings from seeds no training run uses, tasks planned on the true map,
+:func:`explorer.building_tasks.generalisation_set`).
+
+Run: ``python benchmarks/mission.py [--set dev|gen|all] [--worlds simple_rooms,cave] [--tasks 2]
+[--strategies idle,nf] [--realistic] [--workers 2]``.
 """
 
 from __future__ import annotations
@@ -17,95 +24,101 @@ import json
 import os
 import platform
 import time
-from pathlib import Path
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from explorer.mission import Mission, MissionConfig
-from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
+from explorer.building_tasks import generalisation_names, generalisation_world
+from explorer.lockstep_run import run_task
 from explorer.policy.onnx_policy import OnnxPolicy
-from p3dx_driver.clock import FakeClock
-from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import lockstep_scanner
-from p3dx_driver.emulator.site import Site
-from p3dx_driver.odometry.frames import between
-from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.world import World
-from p3dx_driver.sim.world_spec import load_world
-from p3dx_driver.transport.lockstep import LockstepLink
+from p3dx_driver.sim.world_spec import BUNDLED_WORLDS, load_world
 
-WORLDS = Path(__file__).resolve().parents[1].parent / "shared" / "worlds"
+DEV_WORLDS = ("simple_rooms", "cave", "autolab", "hospital_section", "hospital_narrow")
 
 
-def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, realistic: bool = False) -> dict:
-    """One task through the whole stack; ``realistic`` turns on a real robot's imperfections: scanner
-    noise (0.01 m) and dropouts (1 %), wheel radii off by -0.5 % / +1 % with 1 % slip, and a gyro with
-    0.5 deg/s bias and 0.3 deg/s noise."""
-    start = (task["start"][0], task["start"][1], task["start_yaw"])
-    goal = between(start, (task["goal"][0], task["goal"][1], 0.0))[:2]
-    config = EmulatorConfig(start_pose=start)
-    if realistic:
-        config = EmulatorConfig(start_pose=start, odometry_error=REALISTIC_ODOMETRY_ERROR, gyro=REALISTIC_GYRO,
-                                seed=task["id"])
-    site = Site(world, config)
-    clock = FakeClock()
-    robot = P3dxRobot(LockstepLink(site.robot, clock))
-    robot.handshake()
-    laser = lockstep_scanner("rplidar", site, clock, 0.01 if realistic else 0.0, 0.01 if realistic else 0.0, task["id"])
-    mission = Mission(robot, laser, policy, MissionConfig(goal=goal, strategy=strategy, time_limit_s=600.0))
-    t0 = time.perf_counter()
-    result = mission.run()
-    wall = time.perf_counter() - t0
-    robot.close()
-    laser.close()
-    truth = [(s.x, s.y) for s in site.robot.ground_truth]
-    true_length = float(np.sum(np.hypot(*np.diff(np.array(truth), axis=0).T))) if len(truth) > 1 else 0.0
-    end = site.robot.true_pose
-    reached = result.success and float(np.hypot(end[0] - task["goal"][0], end[1] - task["goal"][1])) <= 0.75
-    spl = task["optimal_m"] / max(true_length, task["optimal_m"]) if reached else 0.0
-    c = np.array(result.cycle_compute_s) * 1e3
-    total = np.array(result.cycle_total_s) * 1e3
-    return {"task": task["id"], "outcome": result.outcome, "reached": reached, "spl": round(spl, 3),
-            "path_m": round(true_length, 2), "optimal_m": task["optimal_m"], "collisions": site.robot.collisions,
-            "robot_time_s": round(result.duration_s, 1), "wall_s": round(wall, 1),
-            "cycle_median_ms": round(float(np.median(c)), 3) if c.size else None,
-            "cycle_p99_ms": round(float(np.percentile(c, 99)), 3) if c.size else None,
-            "cycle_total_median_ms": round(float(np.median(total)), 3) if total.size else None,
-            "cycle_total_p99_ms": round(float(np.percentile(total, 99)), 3) if total.size else None,
-            "first_motion_s": result.first_motion_s}
+def _world(set_name: str, name: str) -> tuple[World, list[dict]]:
+    if set_name == "dev":
+        tasks = json.loads((BUNDLED_WORLDS / f"{name}.tasks.json").read_text())["tasks"]
+        return load_world(name), tasks
+    return generalisation_world(name)
+
+
+def _job(args: tuple[str, str, int, str, bool]) -> dict:
+    set_name, name, task_index, strategy, realistic = args
+    world, tasks = _world(set_name, name)
+    return {"set": set_name, "world": name, "strategy": strategy,
+            **{k: v for k, v in run_task(world, tasks[task_index], strategy, _policy(), realistic=realistic).items()
+               if k != "result"}}
+
+
+_POLICY: OnnxPolicy | None = None
+
+
+def _policy() -> OnnxPolicy:
+    global _POLICY
+    if _POLICY is None:
+        _POLICY = OnnxPolicy()
+    return _POLICY
+
+
+def summarise(rs: list[dict]) -> dict:
+    """Success, SPL, collisions, honesty counts and cycle figures over a list of runs."""
+    cycles = [r["cycle_p99_ms"] for r in rs if r["cycle_p99_ms"] is not None]
+    return {
+        "runs": len(rs),
+        "reached": int(sum(r["reached"] for r in rs)),
+        "success_rate": round(float(np.mean([r["reached"] for r in rs])), 3),
+        "spl_mean": round(float(np.mean([r["spl"] for r in rs])), 3),
+        "collisions_total": int(sum(r["collisions"] for r in rs)),
+        "false_reached": int(sum(r["false_reached"] for r in rs)),
+        "unreachable_with_frontier_left": int(sum(bool(r["unreachable_with_frontier_left"]) for r in rs)),
+        "cycle_median_ms_median": round(float(np.median([r["cycle_median_ms"] for r in rs if r["cycle_median_ms"]])), 3),
+        "cycle_p99_ms_worst": round(float(max(cycles)), 3) if cycles else None,
+        "cycle_total_p99_ms_worst": round(float(max(r["cycle_total_p99_ms"] or 0.0 for r in rs)), 3),
+        "realtime_factor_median": round(float(np.median([r["robot_time_s"] / r["wall_s"] for r in rs if r["wall_s"] > 0])), 1),
+        "first_motion_s_max": max((r["first_motion_s"] or 0.0) for r in rs),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--worlds", default="simple_rooms,cave,autolab,hospital_section")
-    ap.add_argument("--tasks", type=int, default=6)
+    ap.add_argument("--set", choices=("dev", "gen", "all"), default="dev")
+    ap.add_argument("--worlds", default=None, help="comma-separated world names of the set (default: all)")
+    ap.add_argument("--tasks", type=int, default=None, help="at most this many tasks per world")
     ap.add_argument("--strategies", default="idle,nf")
     ap.add_argument("--realistic", action="store_true",
                     help="scanner noise and dropouts, wheel odometry error and slip, a biased gyro")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
-    policy = OnnxPolicy()
-    runs: dict[str, list[dict]] = {}
-    for name in args.worlds.split(","):
-        world = load_world(str(WORLDS / f"{name}.yaml"))
-        tasks = json.loads((WORLDS / f"{name}.tasks.json").read_text())["tasks"][: args.tasks]
+    jobs = []
+    for set_name in (("dev", "gen") if args.set == "all" else (args.set,)):
+        if set_name == "dev":
+            names = list(DEV_WORLDS)
+        else:
+            names = generalisation_names()
+        if args.worlds:
+            names = [n for n in names if n in args.worlds.split(",")]
+        for name in names:
+            n_tasks = len(_world(set_name, name)[1])
+            for strategy in args.strategies.split(","):
+                for k in range(min(n_tasks, args.tasks or n_tasks)):
+                    jobs.append((set_name, name, k, strategy, args.realistic))
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        runs = list(pool.map(_job, jobs))
+    out: dict[str, object] = {"runs": runs, "realistic": args.realistic, "wall_s": round(time.perf_counter() - t0, 1)}
+    for set_name in sorted({r["set"] for r in runs}):
         for strategy in args.strategies.split(","):
-            for task in tasks:
-                runs.setdefault(strategy, []).append({"world": name, **run_task(world, task, strategy, policy, realistic=args.realistic)})
-    out: dict[str, object] = {"runs": runs, "realistic": args.realistic}
-    for strategy, rs in runs.items():
-        cycles = [r["cycle_p99_ms"] for r in rs if r["cycle_p99_ms"] is not None]
-        out[strategy] = {
-            "success_rate": round(float(np.mean([r["reached"] for r in rs])), 3),
-            "spl_mean": round(float(np.mean([r["spl"] for r in rs])), 3),
-            "collisions_total": int(sum(r["collisions"] for r in rs)),
-            "cycle_median_ms_median": round(float(np.median([r["cycle_median_ms"] for r in rs if r["cycle_median_ms"]])), 3),
-            "cycle_p99_ms_worst": round(float(max(cycles)), 3) if cycles else None,
-            "cycle_total_median_ms_median": round(float(np.median([r["cycle_total_median_ms"] for r in rs
-                                                                   if r["cycle_total_median_ms"]])), 3),
-            "cycle_total_p99_ms_worst": round(float(max(r["cycle_total_p99_ms"] or 0.0 for r in rs)), 3),
-            "realtime_factor_median": round(float(np.median([r["robot_time_s"] / r["wall_s"] for r in rs if r["wall_s"] > 0])), 1),
-            "first_motion_s_max": max((r["first_motion_s"] or 0.0) for r in rs),
-        }
+            rs = [r for r in runs if r["set"] == set_name and r["strategy"] == strategy]
+            if rs:
+                s = summarise(rs)
+                s["spl_by_world"] = {w: round(float(np.mean([r["spl"] for r in rs if r["world"] == w])), 3)
+                                     for w in dict.fromkeys(r["world"] for r in rs)}
+                out[f"{set_name}/{strategy}"] = s
+        idle, nf = out.get(f"{set_name}/idle"), out.get(f"{set_name}/nf")
+        if idle and nf and nf["spl_mean"] > 0:
+            out[f"{set_name}/idle_over_nf_spl"] = round(idle["spl_mean"] / nf["spl_mean"], 2)
     out["machine"] = f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}"
     print(json.dumps(out, indent=1))
 

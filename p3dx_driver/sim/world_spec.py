@@ -1,7 +1,9 @@
 """Resolve a user's world argument (``--world``) into a :class:`World`.
 
 Accepted forms: ``default`` (the embedded procedural world), ``procedural:SEED`` (a generated office
-with rooms, doors, corridors, clutter and walkers), or the path of a ROS map_server YAML file.
+with rooms, doors, corridors, clutter and walkers), the name of a bundled map (:data:`BUNDLED_WORLDS`:
+the dev worlds, shipped with the package under their GPL-2.0-or-later licence, see
+``worlds/README.md``), or the path of a ROS map_server YAML file.
 """
 
 from __future__ import annotations
@@ -15,6 +17,13 @@ from p3dx_driver.sim.map_file import load_map
 from p3dx_driver.sim.world import World, default_world, generate_world
 
 PROCEDURAL_PREFIX = "procedural:"
+#: The folder of the bundled maps, in the map_server layout with ``NAME.tasks.json`` and ``worlds.json``.
+BUNDLED_WORLDS = Path(__file__).resolve().parent / "worlds"
+
+
+def bundled_world_names() -> list[str]:
+    """Names of the bundled maps (``--world NAME``)."""
+    return sorted(p.stem for p in BUNDLED_WORLDS.glob("*.yaml"))
 
 
 def load_world(spec: str) -> World:
@@ -31,7 +40,10 @@ def load_world(spec: str) -> World:
         return generate_world(int(seed))
     if spec.endswith((".yaml", ".yml")):
         return World.from_map(load_map(Path(spec)))
-    raise ConfigError(f"unknown world {spec!r}: use 'default', 'procedural:SEED' or a map_server .yaml file")
+    if spec in bundled_world_names():
+        return World.from_map(load_map(BUNDLED_WORLDS / f"{spec}.yaml"))
+    raise ConfigError(f"unknown world {spec!r}: use 'default', 'procedural:SEED', a bundled map "
+                      f"({', '.join(bundled_world_names())}) or a map_server .yaml file")
 
 
 #: Clearance (m) the default start pose keeps from every wall.

@@ -1,0 +1,158 @@
+"""Real-building scenarios through the whole stack in lockstep (emulated ARCOS robot and RPLIDAR over
+their bytes, the shipped policy, the supervisor, the global layer), judged on the emulator's truth with
+the polygon footprint.
+
+1. A room whose only exits are 0.70 m doors, the goal outside it: reached, no contact.
+2. A goal around the end of a thin partition: reached.
+3. A turn in place with the rear corner 0.05 m from a wall: the supervisor keeps the corner off it.
+4. A sealed room: unreachable, after bounded exploration.
+5. A goal inside a wall: unreachable, with the reason in the report.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from explorer.lockstep_run import run_task
+from explorer.policy.onnx_policy import OnnxPolicy
+from explorer.safety import SafetySupervisor
+from p3dx_driver.clock import FakeClock
+from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+from p3dx_driver.emulator.cli import lockstep_scanner
+from p3dx_driver.emulator.site import Site
+from p3dx_driver.robot import P3dxRobot
+from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
+from p3dx_driver.sim.world import World
+from p3dx_driver.transport.lockstep import LockstepLink
+
+RES = 0.05
+
+
+def _c(m: float) -> int:
+    return int(round(m / RES))
+
+
+def _walled(width: float, height: float) -> np.ndarray:
+    grid = np.full((_c(height), _c(width)), FREE, dtype=np.int8)
+    grid[:2, :] = grid[-2:, :] = OCCUPIED
+    grid[:, :2] = grid[:, -2:] = OCCUPIED
+    return grid
+
+
+def _world(grid: np.ndarray) -> World:
+    return World.from_map(OccupancyMap(grid, RES, (0.0, 0.0, 0.0)))
+
+
+def _task(start: tuple[float, float, float], goal: tuple[float, float], optimal: float) -> dict:
+    return {"id": 0, "start": list(start[:2]), "start_yaw": start[2], "goal": list(goal), "optimal_m": optimal}
+
+
+@pytest.fixture(scope="module")
+def policy() -> OnnxPolicy:
+    return OnnxPolicy()
+
+
+def small_room_with_narrow_doors() -> World:
+    """A 3 m x 3 m room in the middle of a 9 m x 7 m hall; its two exits are 0.70 m doors, one in its
+    east wall and one in its north wall, off the straight line from the start to the goal."""
+    grid = _walled(9.0, 7.0)
+    x0, x1, y0, y1, t = _c(3.0), _c(6.0), _c(2.0), _c(5.0), _c(0.1)
+    grid[y0:y0 + t, x0:x1 + t] = OCCUPIED
+    grid[y1:y1 + t, x0:x1 + t] = OCCUPIED
+    grid[y0:y1 + t, x0:x0 + t] = OCCUPIED
+    grid[y0:y1 + t, x1:x1 + t] = OCCUPIED
+    grid[_c(4.0):_c(4.7), x1:x1 + t] = FREE  # east door, 0.70 m
+    grid[y1:y1 + t, _c(3.4):_c(4.1)] = FREE  # north door, 0.70 m
+    return _world(grid)
+
+
+def test_a_room_whose_exits_are_070_m_doors(policy: OnnxPolicy) -> None:
+    world = small_room_with_narrow_doors()
+    # Start inside the room facing west (away from both doors); the goal is in the hall's south-east.
+    rec = run_task(world, _task((4.0, 3.0, math.pi), (7.8, 1.0), 5.2), "idle", policy, time_limit_s=240.0)
+    assert rec["reached"], (rec["outcome"], rec["reason"], rec["truth_to_goal_m"])
+    assert rec["collisions"] == 0
+
+
+def partition_hall() -> World:
+    """An 8 m x 6 m hall split by a thin (0.05 m) partition from the south wall up to y = 4.8 m: the
+    only way from the west half to the east half is round its open north end (1.2 m gap)."""
+    grid = _walled(8.0, 6.0)
+    grid[:_c(4.8), _c(4.0):_c(4.05)] = OCCUPIED
+    return _world(grid)
+
+
+def test_a_goal_round_the_end_of_a_thin_partition(policy: OnnxPolicy) -> None:
+    rec = run_task(partition_hall(), _task((2.5, 1.5, 0.0), (5.5, 1.5), 8.6), "idle", policy, time_limit_s=240.0)
+    assert rec["reached"], (rec["outcome"], rec["reason"], rec["truth_to_goal_m"])
+    assert rec["collisions"] == 0
+
+
+def test_nearest_frontier_also_finds_the_way_round_the_partition(policy: OnnxPolicy) -> None:
+    rec = run_task(partition_hall(), _task((2.5, 1.5, 0.0), (5.5, 1.5), 8.6), "nf", policy, time_limit_s=240.0)
+    assert rec["reached"], (rec["outcome"], rec["reason"])
+
+
+def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
+    """The wall is 0.05 m behind the rear face. Asked to turn in place, the robot would scrape it with a
+    rear corner (the emulator's polygon truth; a disc would miss it); through the supervisor it does not."""
+    grid = _walled(6.0, 3.0)
+    grid[:, _c(2.0):_c(2.05)] = OCCUPIED
+    world = _world(grid)
+    start = (2.05 + 0.301 + 0.05, 1.5, 0.0)
+    site = Site(world, EmulatorConfig(start_pose=start))
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    laser = lockstep_scanner("rplidar", site, clock)
+    params = robot.params
+    supervisor = SafetySupervisor(laser_mount=(params.laser_x_m, params.laser_y_m, params.laser_th_rad))
+    robot.enable_motors(True)
+    laser.start()
+    rules = set()
+    scan = None
+    t0 = clock.now()
+    while clock.now() - t0 < 8.0:
+        state = robot.read_state()
+        scan = laser.poll() or scan
+        command, event = supervisor.filter(clock.now(), (0.0, 1.0), state, scan, (state.x, state.y, state.yaw))
+        if event is not None:
+            rules.add(event.rule)
+        robot.drive(*command)
+    robot.close()
+    laser.close()
+    assert site.robot.collisions == 0
+    assert "turn_blocked" in rules
+
+
+def sealed_room() -> World:
+    """A 4 m x 3 m room with no way out, inside a larger hall where the goal is."""
+    grid = _walled(10.0, 6.0)
+    x0, x1, y0, y1, t = _c(1.0), _c(5.0), _c(1.5), _c(4.5), _c(0.1)
+    grid[y0:y0 + t, x0:x1 + t] = OCCUPIED
+    grid[y1:y1 + t, x0:x1 + t] = OCCUPIED
+    grid[y0:y1 + t, x0:x0 + t] = OCCUPIED
+    grid[y0:y1 + t, x1:x1 + t] = OCCUPIED
+    return _world(grid)
+
+
+@pytest.mark.parametrize("strategy", ["idle", "nf"])
+def test_a_sealed_room_ends_unreachable_after_bounded_exploration(policy: OnnxPolicy, strategy: str) -> None:
+    rec = run_task(sealed_room(), _task((2.5, 3.0, 0.0), (8.0, 3.0), 6.0), strategy, policy, time_limit_s=300.0)
+    assert rec["outcome"] == "unreachable", (rec["outcome"], rec["reason"])
+    assert rec["collisions"] == 0
+    # About one pass over the 12 m^2 it can reach: a few tens of metres at most, not a wander.
+    assert rec["path_m"] < 40.0 and rec["robot_time_s"] < 240.0
+    assert rec["unreachable_with_frontier_left"] is False
+
+
+def test_a_goal_inside_a_wall_ends_unreachable_with_its_reason(policy: OnnxPolicy) -> None:
+    grid = _walled(8.0, 6.0)
+    grid[_c(1.0):_c(5.0), _c(5.0):_c(6.5)] = OCCUPIED  # a 1.5 m thick block; the goal is in its middle
+    rec = run_task(_world(grid), _task((1.5, 3.0, 0.0), (5.75, 3.0), 4.0), "idle", policy, time_limit_s=300.0)
+    assert rec["outcome"] == "unreachable", (rec["outcome"], rec["reason"])
+    assert rec["reason"]
+    assert rec["collisions"] == 0
