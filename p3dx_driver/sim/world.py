@@ -281,29 +281,39 @@ def centre_clearance(occupied: np.ndarray) -> np.ndarray:
     return distance_transform_edt(~lattice)[1::2, 1::2] / 2.0
 
 
-def _disc_hits_cells(grid: OccupancyMap, field: RayField, xy: np.ndarray, radius: float) -> np.ndarray:
-    """Exact disc-versus-occupied-squares test; cells far from walls are cleared by the field's bound."""
+def _occupied_near(grid: OccupancyMap, field: RayField, xy: np.ndarray,
+                   reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The occupied cells within ``reach`` (m, plus a cell) of the points ``xy`` (N, 2) that the ray
+    field does not prove clear: ``(near, point, centre)``, the indices of those points, and for every
+    such cell the index into ``near`` of its point and the cell's centre (P, 2)."""
     res = grid.resolution
     cells = grid.world_to_cell(xy)
     inside = grid.in_bounds(cells)
-    hit = np.zeros(len(xy), dtype=bool)
     safe = np.zeros(len(xy), dtype=bool)
     ij = cells[inside]
-    safe[inside] = field.clearance[ij[:, 0], ij[:, 1]] * res > radius
+    safe[inside] = field.clearance[ij[:, 0], ij[:, 1]] * res > reach
     near = np.flatnonzero(~safe)
     if near.size == 0:
-        return hit
-    k = math.ceil(radius / res) + 1
+        return near, np.zeros(0, dtype=np.int64), np.zeros((0, 2))
+    k = math.ceil(reach / res) + 1
     oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
     cand = cells[near][:, None, :] + np.stack([oy.ravel(), ox.ravel()], axis=-1)[None, :, :]
     valid = grid.in_bounds(cand)
     cy = np.clip(cand[..., 0], 0, grid.shape[0] - 1)
     cx = np.clip(cand[..., 1], 0, grid.shape[1] - 1)
-    occupied = valid & grid.occupied_mask[cy, cx]
-    centre = grid.cell_to_world(cand)
-    gap = np.abs(xy[near][:, None, :] - centre) - res / 2
-    dist = np.hypot(np.maximum(gap[..., 0], 0), np.maximum(gap[..., 1], 0))
-    hit[near] = (occupied & (dist <= radius)).any(axis=1)
+    point, cand_k = np.nonzero(valid & grid.occupied_mask[cy, cx])
+    return near, point, grid.cell_to_world(cand[point, cand_k])
+
+
+def _disc_hits_cells(grid: OccupancyMap, field: RayField, xy: np.ndarray, radius: float) -> np.ndarray:
+    """Exact disc-versus-occupied-squares test; cells far from walls are cleared by the field's bound."""
+    hit = np.zeros(len(xy), dtype=bool)
+    near, point, centre = _occupied_near(grid, field, xy, radius)
+    if point.size == 0:
+        return hit
+    gap = np.abs(xy[near][point] - centre) - grid.resolution / 2
+    touching = np.hypot(np.maximum(gap[:, 0], 0), np.maximum(gap[:, 1], 0)) <= radius
+    hit[near[np.unique(point[touching])]] = True
     return hit
 
 
@@ -311,30 +321,15 @@ def _footprint_hits_cells(grid: OccupancyMap, field: RayField, poses: np.ndarray
     """Exact footprint-versus-occupied-squares test for poses (N, 3); far poses cleared by the field's bound."""
     res = grid.resolution
     reach = footprint.circumradius
-    cells = grid.world_to_cell(poses[:, :2])
-    inside = grid.in_bounds(cells)
     hit = np.zeros(len(poses), dtype=bool)
-    safe = np.zeros(len(poses), dtype=bool)
-    ij = cells[inside]
-    safe[inside] = field.clearance[ij[:, 0], ij[:, 1]] * res > reach
-    near = np.flatnonzero(~safe)
-    if near.size == 0:
+    near, point, centres = _occupied_near(grid, field, poses[:, :2], reach)
+    if point.size == 0:
         return hit
-    k = math.ceil(reach / res) + 1
-    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
-    cand = cells[near][:, None, :] + np.stack([oy.ravel(), ox.ravel()], axis=-1)[None, :, :]
-    valid = grid.in_bounds(cand)
-    cy = np.clip(cand[..., 0], 0, grid.shape[0] - 1)
-    cx = np.clip(cand[..., 1], 0, grid.shape[1] - 1)
-    pose_k, cand_k = np.nonzero(valid & grid.occupied_mask[cy, cx])
-    if pose_k.size == 0:
-        return hit
-    centres = grid.cell_to_world(cand[pose_k, cand_k])
     # a square farther than the circumradius (plus its half diagonal) from the centre cannot touch
-    close = np.hypot(*(centres - poses[near][pose_k, :2]).T) <= reach + res * math.sqrt(0.5)
-    pose_k, centres = pose_k[close], centres[close]
-    touching = footprint.hits_squares(poses[near], pose_k, centres, 0.5 * res)
-    hit[near[np.unique(pose_k[touching])]] = True
+    close = np.hypot(*(centres - poses[near][point, :2]).T) <= reach + res * math.sqrt(0.5)
+    point, centres = point[close], centres[close]
+    touching = footprint.hits_squares(poses[near], point, centres, 0.5 * res)
+    hit[near[np.unique(point[touching])]] = True
     return hit
 
 

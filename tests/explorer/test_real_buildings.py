@@ -42,6 +42,15 @@ def _walled(width: float, height: float) -> np.ndarray:
     return grid
 
 
+def _room(grid: np.ndarray, x0: float, x1: float, y0: float, y1: float) -> None:
+    """Four 0.1 m walls round the box [x0, x1] x [y0, y1] (m), drawn into ``grid``."""
+    a, b, c, d, t = _c(x0), _c(x1), _c(y0), _c(y1), _c(0.1)
+    grid[c:c + t, a:b + t] = OCCUPIED
+    grid[d:d + t, a:b + t] = OCCUPIED
+    grid[c:d + t, a:a + t] = OCCUPIED
+    grid[c:d + t, b:b + t] = OCCUPIED
+
+
 def _world(grid: np.ndarray) -> World:
     return World.from_map(OccupancyMap(grid, RES, (0.0, 0.0, 0.0)))
 
@@ -59,13 +68,9 @@ def small_room_with_narrow_doors() -> World:
     """A 3 m x 3 m room in the middle of a 9 m x 7 m hall; its two exits are 0.70 m doors, one in its
     east wall and one in its north wall, off the straight line from the start to the goal."""
     grid = _walled(9.0, 7.0)
-    x0, x1, y0, y1, t = _c(3.0), _c(6.0), _c(2.0), _c(5.0), _c(0.1)
-    grid[y0:y0 + t, x0:x1 + t] = OCCUPIED
-    grid[y1:y1 + t, x0:x1 + t] = OCCUPIED
-    grid[y0:y1 + t, x0:x0 + t] = OCCUPIED
-    grid[y0:y1 + t, x1:x1 + t] = OCCUPIED
-    grid[_c(4.0):_c(4.7), x1:x1 + t] = FREE  # east door, 0.70 m
-    grid[y1:y1 + t, _c(3.4):_c(4.1)] = FREE  # north door, 0.70 m
+    _room(grid, 3.0, 6.0, 2.0, 5.0)
+    grid[_c(4.0):_c(4.7), _c(6.0):_c(6.1)] = FREE  # east door, 0.70 m
+    grid[_c(5.0):_c(5.1), _c(3.4):_c(4.1)] = FREE  # north door, 0.70 m
     return _world(grid)
 
 
@@ -131,11 +136,7 @@ def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
 def sealed_room() -> World:
     """A 4 m x 3 m room with no way out, inside a larger hall where the goal is."""
     grid = _walled(10.0, 6.0)
-    x0, x1, y0, y1, t = _c(1.0), _c(5.0), _c(1.5), _c(4.5), _c(0.1)
-    grid[y0:y0 + t, x0:x1 + t] = OCCUPIED
-    grid[y1:y1 + t, x0:x1 + t] = OCCUPIED
-    grid[y0:y1 + t, x0:x0 + t] = OCCUPIED
-    grid[y0:y1 + t, x1:x1 + t] = OCCUPIED
+    _room(grid, 1.0, 5.0, 1.5, 4.5)
     return _world(grid)
 
 
