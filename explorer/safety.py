@@ -497,11 +497,21 @@ class SafetySupervisor:
         if moving <= 0:
             return command
         reverse = sign < 0
-        cap = self._braking_speed(self._free(sweep, moving, sign * w, reverse))
+
+        def cap_for(c: float) -> float:
+            # The turn rate changes no faster than the firmware ramps it, so until the robot has turned as
+            # commanded it follows something between its present arc and the commanded one: both must be
+            # stoppable (measured: a 0.2 m/s sharp turn allowed on the commanded arc ran, on the straighter
+            # arc the lagging turn rate gave, into a hospital_section wall).
+            free = self._free(sweep, moving, sign * c, reverse)
+            if abs(state.w - c) > 0.1:
+                free = min(free, self._free(sweep, moving, sign * state.w, reverse))
+            return self._braking_speed(free)
+
+        cap = cap_for(w)
         if moving > cap + self.p.steer_tolerance_m_s:
             w_max = self.p.w_max
-            caps = {c: self._braking_speed(self._free(sweep, moving, sign * c, reverse))
-                    for c in (w, 0.0, 0.5 * w_max, -0.5 * w_max, w_max, -w_max)}
+            caps = {c: cap_for(c) for c in (w, 0.0, 0.5 * w_max, -0.5 * w_max, w_max, -w_max)}
             safe = [c for c, c_cap in caps.items() if c_cap >= moving]
             w = min(safe, key=lambda c: abs(c - w)) if safe else max(caps, key=lambda c: caps[c])
             cap = caps[w]

@@ -37,6 +37,13 @@ import numpy as np
 from p3dx_driver.errors import ConfigError
 
 
+#: Before a mission ends unreachable, a frontier that was given up (no progress, reached, or failed on an
+#: unchanged map) but that the planner reaches now is pursued once more, at most this many times a
+#: mission: "unreachable" must mean that no reachable frontier is left at all, and the cap keeps a
+#: frontier the robot cannot get to from turning the end into a time-out.
+MAX_SECOND_LOOKS = 3
+
+
 @dataclass(frozen=True)
 class NodeParams:
     """Node-memory rules (G/args and G/env unless marked).
@@ -213,6 +220,8 @@ class NodeMemory:
     :ivar turned: how far the robot has turned since the first cycle, all turns added (rad).
     :ivar travelled: how far it has driven since the first cycle (m).
     :ivar field_of_view: the widest scan seen (rad).
+    :ivar second_looks: how many times a frontier given up earlier was pursued again because no other
+        was left (see :data:`MAX_SECOND_LOOKS`).
     """
 
     goal: np.ndarray
@@ -240,6 +249,7 @@ class NodeMemory:
     turned: float = 0.0
     travelled: float = 0.0
     field_of_view: float = 0.0
+    second_looks: int = 0
 
     @classmethod
     def start(cls, goal: tuple[float, float], start_pose: tuple[float, float, float],

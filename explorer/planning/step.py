@@ -47,7 +47,7 @@ import numpy as np
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import Frontier, FrontierParams, FrontierSearch, search_frontiers
 from explorer.planning.idle import IdleParams, idle_scores
-from explorer.planning.nodes import NodeMemory, Signature
+from explorer.planning.nodes import MAX_SECOND_LOOKS, NodeMemory, Signature
 from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
                                     segments_clear, snap_to_free)
 from explorer.planning.poi import PoiParams, extract_pois, laser_pose_in_map, to_map_frame
@@ -282,6 +282,9 @@ def _idle_fallback(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal
         return _to_frontier(costmap, memory, robot, search.best, p)
     if search.untried:
         return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
+    second = _second_look(costmap, memory, robot, p)
+    if second is not None:
+        return second
     return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no node open, no reachable frontier")
 
 
@@ -297,6 +300,9 @@ def _select_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, go
         return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, memory.path, "goal by path")
     if search.untried:
         return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
+    second = _second_look(costmap, memory, robot, p)
+    if second is not None:
+        return second
     return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no reachable frontier left, no path to goal")
 
 
@@ -312,6 +318,23 @@ def _search_frontiers(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p
         for point, sig in zip(search.failed, signature(search.failed)):
             memory.park_frontier(point, sig, p.frontier.exclude_radius)
     return search
+
+
+def _second_look(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p: StepParams) -> Decision | None:
+    """The last check before "unreachable": a frontier the search skipped (given up, reached, parked)
+    that the planner reaches now, pursued once more (at most :data:`MAX_SECOND_LOOKS` times a mission).
+
+    Measured without it: nearest frontier ended 3 of 30 dev-world missions unreachable while its own
+    map still held a frontier the planner reached, one it had dropped earlier for lack of progress.
+    """
+    if memory.second_looks >= MAX_SECOND_LOOKS:
+        return None
+    search = search_frontiers(costmap, robot, None, p.frontier, p.planner, None)
+    if search.best is None:
+        return None
+    memory.second_looks += 1
+    decision = _to_frontier(costmap, memory, robot, search.best, p)
+    return Decision(decision.outcome, decision.waypoint, decision.target, decision.path, "frontier, second look")
 
 
 def _to_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, frontier: Frontier,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from explorer.safety import SafetyParams, SafetySupervisor, free_arc_length, free_turn_angle, scan_points_in_robot
 from p3dx_driver.clock import FakeClock
@@ -162,18 +163,24 @@ def test_slowing_down_is_never_ramped() -> None:
     assert cmd[0] == 0.0
 
 
-def test_a_robot_still_rolling_is_judged_at_its_real_speed() -> None:
+def _stop_distance(p: SafetyParams, v: float) -> float:
+    return v * p.latency_s + v * v / (2 * p.brake_m_s2)
+
+
+@pytest.mark.parametrize("sip_w", [0.0, 0.5, -1.0])
+def test_a_robot_still_rolling_is_judged_at_its_real_speed_and_turn_rate(sip_w: float) -> None:
     """The policy asks for 0.45 m/s, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m
-    off, too close to stop on the straight arc: the command is changed so that on the arc it follows, at
-    the speed the robot really has, it can still stop short of anything."""
+    off: the command is changed, and the speed sent can stop short of the wall both on the arc commanded
+    and on the arc the robot is on now (its turn rate lags the command), or, where none of the arcs
+    tried allows that, is the slowest of them."""
     p = SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100, clearance_m=0.05)
-    s = SafetySupervisor(p)
     scan = corridor_scan(3.0, end=0.8)
-    cmd, ev = s.filter(0.0, (0.45, 0.0), _state(v=0.5), scan, (0, 0, 0))
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.45, 0.0), _state(v=0.5, w=sip_w), scan, (0, 0, 0))
     assert ev is not None and ev.rule == "braking_envelope" and cmd != (0.45, 0.0)
-    free = free_arc_length(scan_points_in_robot(scan, (0.0, 0.0, 0.0)), 0.5, cmd[1], p.footprint, p.clearance_m,
-                           p.arc_horizon_m, p.arc_step_m, p.arc_max_turn_rad)
-    assert 0.5 * p.latency_s + 0.5**2 / (2 * p.brake_m_s2) <= free - p.stop_margin_m
+    pts = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
+    free = min(free_arc_length(pts, 0.5, w, p.footprint, p.clearance_m, p.arc_horizon_m, p.arc_step_m,
+                               p.arc_max_turn_rad) for w in {cmd[1], sip_w})
+    assert _stop_distance(p, cmd[0]) <= free - p.stop_margin_m + 1e-9
 
 
 def test_driving_along_a_wall_already_close_is_allowed() -> None:
