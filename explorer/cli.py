@@ -68,7 +68,7 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             realtime: bool = typer.Option(False, "--realtime", help="With --emulator: serve robot and scanner on ptys in real time, as a robot would be."),
             laser_noise: float = typer.Option(0.0, "--laser-noise", min=0.0, help="With --emulator: scanner range noise, standard deviation (m)."),
             laser_dropout: float = typer.Option(0.0, "--laser-dropout", min=0.0, max=1.0, help="With --emulator: share of beams that return nothing."),
-            world: str = typer.Option("default", "--world", help="With --emulator: 'default', 'procedural:SEED' or a map_server .yaml."),
+            world: str = typer.Option("default", "--world", help="With --emulator: 'default', 'procedural:SEED', a bundled map (simple_rooms, cave, autolab, hospital_section, hospital_narrow) or a map_server .yaml."),
             start: tuple[float, float, float] | None = typer.Option(None, "--start", help="With --emulator: start pose X Y THETA in the world."),
             model: Path | None = typer.Option(None, "--model", help="ONNX policy (default: the shipped models/td3_actor.onnx)."),
             strategy: str = typer.Option("idle", "--strategy", help="Waypoint selection: idle (GDAE) or nf (nearest frontier)."),

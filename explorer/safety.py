@@ -111,6 +111,7 @@ class SafetyParams:
     min_forward_m_s: float = 0.02  # |v| up to this is a turn in place (swept as a rotation)
     turn_window_s: float = 0.5  # a turn in place is swept over this long at its rate, plus its braking
     creep_m_s: float = 0.1  # the straight move when no turn in place is free
+    min_creep_m_s: float = 0.03  # boxed in (no turn, no creep keeps the band): the speed it inches at
     contact_backoff_s: float = 1.0
     contact_backoff_speed: float = 0.1
     contact_turn_s: float = 1.0
@@ -387,7 +388,15 @@ class SafetySupervisor:
             rule = "braking_envelope"
         v, w = guarded
         if abs(v) <= p.min_forward_m_s and w != 0.0 and self._turn_blocked(sweep, w, state):
-            guarded, rule = (v, 0.0), "turn_blocked"  # still turning the blocked way (ramp, or the SIP's rate)
+            # The command as sent is a blocked turn in place (the envelope took its speed, or a ramp or the
+            # SIP's rate left it turning the blocked way): what replaces such a turn, with the front taken
+            # as blocked. Stopping it was not enough: a policy asking again and again to go forward and
+            # turn into a wall held the robot for 525 s in a hospital_narrow doorway.
+            alt, _ = self._guard_turn((0.0, w), state, sweep, front_blocked=True)
+            alt = self._envelope(alt, state, sweep)
+            if alt[1] != 0.0 and abs(alt[0]) <= p.min_forward_m_s and self._turn_blocked(sweep, alt[1], state):
+                alt = (alt[0], 0.0)
+            guarded, rule = alt, "turn_blocked"
         self._last, self._last_t = guarded, t
         event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
         if event is not None:
@@ -459,7 +468,33 @@ class SafetySupervisor:
                 self._creep_sign = sign
                 return (sign * p.creep_m_s, 0.0), True
         self._creep_sign = 0.0
-        return (0.0, 0.0), True
+        return self._unwedge(sweep), True
+
+    def _unwedge(self, sweep: _Sweep) -> tuple[float, float]:
+        """Boxed in: no turn and no creep keeps the band. Of a few slow moves (inching ahead or back,
+        turning a little, both), the one whose end pose leaves the nearest return farthest from the body,
+        if that is farther than now; else zero. Measured without it: a robot wedged across a
+        hospital_narrow doorway stood for 525 s."""
+        p = self.p
+        points = sweep.pc.view(np.float64).reshape(-1, 2)
+        if len(points) == 0:
+            return (0.0, 0.0)
+        now = float(_signed_distance(sweep.body, points).min())
+        best, best_d = (0.0, 0.0), now + 1e-3
+        dt = 0.3
+        for v in (0.0, p.min_creep_m_s, -p.min_creep_m_s):
+            for w in (0.0, 0.3, -0.3):
+                if v == 0.0 and w == 0.0:
+                    continue
+                th = w * dt
+                x, y = (v * dt, 0.0) if w == 0.0 else (v / w * math.sin(th), v / w * (1.0 - math.cos(th)))
+                c, s_ = math.cos(th), math.sin(th)
+                rel = points - (x, y)
+                body = np.stack([c * rel[:, 0] + s_ * rel[:, 1], -s_ * rel[:, 0] + c * rel[:, 1]], axis=-1)
+                d = float(_signed_distance(sweep.body, body).min())
+                if d > best_d:
+                    best, best_d = (v, w), d
+        return best
 
     def _relatch(self, rule: str, request: tuple[float, float]) -> None:
         """A latched turn that was flipped stays flipped: the front-obstacle direction, or a manoeuvre's."""

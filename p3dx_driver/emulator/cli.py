@@ -48,7 +48,7 @@ def lockstep_scanner(kind: str, site: Site, clock: FakeClock, noise: float = 0.0
 def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="Serve the robot on this TCP port (8101 is the simulator convention)."),
           use_pty: bool = typer.Option(False, "--pty", help="Serve the robot on a new pseudo-terminal and print its path."),
           link: Path | None = typer.Option(None, "--link", help="With --pty: also create this symlink to the robot's pty."),
-          world: str = typer.Option("default", "--world", help="'default', 'procedural:SEED', or a map_server .yaml file."),
+          world: str = typer.Option("default", "--world", help="'default', 'procedural:SEED', a bundled map (simple_rooms, cave, autolab, hospital_section, hospital_narrow), or a map_server .yaml file."),
           start: tuple[float, float, float] | None = typer.Option(None, "--start", help="Start pose X Y THETA (m, m, rad) in the world; default: a free spot near the map's lower-left corner."),
           laser: str | None = typer.Option(None, "--laser", help="Also serve a scanner on a pty: rplidar, rplidar-a2, hokuyo, hokuyo-utm-30lx, ..."),
           laser_link: Path | None = typer.Option(None, "--laser-link", help="With --laser: a symlink to the scanner's pty."),

@@ -350,14 +350,15 @@ def test_turning_in_place_with_a_rear_corner_near_a_wall_is_refused() -> None:
 
 def test_a_turn_in_place_already_spinning_into_a_wall_is_cut() -> None:
     """Whatever the ramp lets out: the robot spins at -1 rad/s (SIP) toward a wall stub by its rear-left
-    corner; the turn as sent is swept at that rate and its rotation cut to zero."""
+    corner; the turn as sent is swept at that rate and replaced by the free way (the firmware's own
+    deceleration brakes the spin first)."""
     stub = [((-0.30, P3DX.half_width + 0.05), (-0.20, P3DX.half_width + 0.05))]
     s = SafetySupervisor(SafetyParams(**GDAE))  # default ramps: the command cannot reverse at once
     s.filter(0.0, (0.0, -1.0), _state(), corridor_scan(3.0), (0, 0, 0))  # open: the turn ramps up
     cmd, ev = s.filter(0.1, (0.0, -1.0), _state(w=-1.0), segment_scan(stub), (0, 0, 0))
-    assert ev.rule == "turn_blocked" and cmd == (0.0, 0.0)  # the opposite turn, ramped from -1, is still -0.8
+    assert ev.rule == "turn_blocked" and cmd[0] == 0.0 and cmd[1] > 0.0
     cmd, ev = s.filter(0.2, (0.0, -1.0), _state(w=0.0), segment_scan(stub), (0, 0, 0))
-    assert ev.rule == "turn_blocked" and 0.0 < cmd[1] <= 0.2 + 1e-9  # and now ramps up the free way
+    assert ev.rule == "turn_blocked" and cmd[1] > 0.0  # still the free way
 
 
 def test_the_opposite_turn_is_taken_when_it_is_free() -> None:
