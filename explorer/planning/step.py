@@ -280,12 +280,7 @@ def _idle_fallback(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal
     search = _search_frontiers(costmap, memory, robot, p, signature)
     if search.best is not None:
         return _to_frontier(costmap, memory, robot, search.best, p)
-    if search.untried:
-        return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
-    second = _second_look(costmap, memory, robot, p)
-    if second is not None:
-        return second
-    return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no node open, no reachable frontier")
+    return _last_resort(costmap, memory, robot, goal_xy, p, search, "no node open, no reachable frontier")
 
 
 def _select_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,
@@ -298,12 +293,19 @@ def _select_frontier(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, go
         memory.select(goal_xy, is_goal=True, robot_xy=robot)
         memory.waypoint, memory.path = route
         return Decision(Outcome.WAYPOINT, memory.waypoint, goal_xy, memory.path, "goal by path")
+    return _last_resort(costmap, memory, robot, goal_xy, p, search, "no reachable frontier left, no path to goal")
+
+
+def _last_resort(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray, p: StepParams,
+                 search: FrontierSearch, reason: str) -> Decision:
+    """No frontier found and no other target: keep searching while frontiers are left untried, else take
+    a second look at one given up earlier, else the goal is unreachable (for ``reason``)."""
     if search.untried:
         return Decision(Outcome.SEARCHING, target=None, reason="frontiers left to plan to")
     second = _second_look(costmap, memory, robot, p)
     if second is not None:
         return second
-    return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason="no reachable frontier left, no path to goal")
+    return Decision(Outcome.GOAL_UNREACHABLE, target=goal_xy, reason=reason)
 
 
 def _search_frontiers(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p: StepParams,
