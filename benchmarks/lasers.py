@@ -1,7 +1,6 @@
 """Throughput of the ray caster and the two laser decoders; prints one JSON object (units in the keys).
 
-Run: ``python benchmarks/lasers.py`` from the repository root (with ../shared/worlds beside it for the
-hospital map; otherwise the embedded default world is used and named in the output).
+Run: ``python benchmarks/lasers.py`` (the hospital map is the bundled ``hospital_section``).
 """
 
 from __future__ import annotations
@@ -9,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -17,9 +15,10 @@ from p3dx_driver.lasers.hokuyo import protocol as scip
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.sim.map_file import load_map
 from p3dx_driver.sim.raycast import RayField, cast
+from p3dx_driver.sim.world_spec import BUNDLED_WORLDS
 from p3dx_driver.sim.world import default_world
 
-HOSPITAL = Path(__file__).resolve().parents[1] / "../shared/worlds/hospital_section.yaml"
+HOSPITAL = BUNDLED_WORLDS / "hospital_section.yaml"
 
 
 def _best_of(fn, repeats: int) -> float:

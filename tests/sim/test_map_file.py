@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.sim.map_file import OccupancyMap, load_map, save_map
+from p3dx_driver.sim.world_spec import BUNDLED_WORLDS
 
-SHARED_WORLDS = Path(__file__).resolve().parents[2] / "../shared/worlds"
+SHARED_WORLDS = BUNDLED_WORLDS  # the dev worlds shipped with the package
 
 
 def _write(tmp_path: Path, yaml: str, pgm: bytes, name: str = "m") -> Path:
@@ -112,7 +113,6 @@ def test_occupancy_map_is_read_only_and_validated() -> None:
         OccupancyMap(np.zeros((2, 2)), 0.0, (0, 0, 0))
 
 
-@pytest.mark.skipif(not SHARED_WORLDS.is_dir(), reason="shared worlds not checked out beside the repo")
 @pytest.mark.parametrize("name", ["simple_rooms", "cave", "autolab", "hospital_section"])
 def test_shared_worlds_load(name: str) -> None:
     m = load_map(SHARED_WORLDS / f"{name}.yaml")

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from p3dx_driver.sim.map_file import load_map
 from p3dx_driver.sim.raycast import RayField, cast, cast_reference
+from p3dx_driver.sim.world_spec import BUNDLED_WORLDS
 
-SHARED_WORLDS = Path(__file__).resolve().parents[2] / "../shared/worlds"
+SHARED_WORLDS = BUNDLED_WORLDS  # the dev worlds shipped with the package
 
 
 def _agree(fast: np.ndarray, ref: np.ndarray, res: float, max_range: float) -> None:
@@ -76,7 +77,6 @@ def test_empty_and_degenerate_inputs() -> None:
     assert cast(field, np.zeros((0, 2)), np.zeros((0, 5)), 10.0).shape == (0, 5)
 
 
-@pytest.mark.skipif(not SHARED_WORLDS.is_dir(), reason="shared worlds not checked out beside the repo")
 def test_matches_reference_on_a_real_map() -> None:
     m = load_map(SHARED_WORLDS / "simple_rooms.yaml")
     field = RayField.from_map(m)
