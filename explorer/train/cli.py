@@ -66,7 +66,7 @@ train_app = typer.Typer(add_completion=False, help="Train the TD3 local policy f
 
 @train_app.command()
 def train_cmd(
-    seed: int = typer.Option(3, help="Run seed (numpy, torch, worlds); 3 is the shipped model's (see its card)."),
+    seed: int = typer.Option(1, help="Run seed (numpy, torch, worlds); 1 is the shipped model's (see its card)."),
     env_steps: int = typer.Option(5_000_000, help="Environment steps to train for."),
     minutes: float = typer.Option(40.0, help="Wall-time safety limit in minutes."),
     n_envs: int = typer.Option(128, help="Environments per batch."),
