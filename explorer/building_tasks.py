@@ -1,4 +1,4 @@
-"""Navigation tasks for a world, in the ``shared/worlds`` ``NAME.tasks.json`` format, and world sets on disk.
+"""Navigation tasks for a world, in the ``NAME.tasks.json`` format of the bundled dev worlds (``p3dx_driver/sim/worlds``), and world sets on disk.
 
 A task is a start pose and a goal. Its ``optimal_m`` is the length of the path *our* planner
 (:func:`explorer.planning.path.plan`, default :class:`PlannerParams`) finds on the true map with every cell
@@ -7,7 +7,7 @@ knowledge; the planner's defaults are read at call time, never copied, so tasks 
 resolution or radius change. Endpoints keep 0.45 m from walls, so the P3-DX fits at any heading (the
 footprint's rear corners are 0.37 m from the turning centre), and 0.5 m from the area a person walks, so a
 task never starts or ends in a collision. About two thirds of the tasks are "blocked" (the straight line is
-at least 1.3 times shorter than the path) where the world allows, as in ``shared/worlds``.
+at least 1.3 times shorter than the path) where the world allows, as in the bundled dev worlds.
 
 The generalisation set (:func:`generalisation_set`) uses building seeds from 7 000 000, a range no training
 run uses (training: ``seed * 100_000 + k`` for seeds < 10; validation from 5 000 000, evaluation from
@@ -47,8 +47,8 @@ class TaskParams:
     :ivar endpoint_clearance_m: start and goal keep this from every wall (m): the P3-DX's rear corners are
         0.37 m from its turning centre, plus a margin, so it can turn in place there.
     :ivar person_gap_m: start and goal keep this from the area a person's disc sweeps (m).
-    :ivar blocked_ratio: a task is blocked when optimal / straight >= this (shared/worlds: 1.3).
-    :ivar blocked_share: wanted share of blocked tasks (shared/worlds: 4 of 6).
+    :ivar blocked_ratio: a task is blocked when optimal / straight >= this (the bundled dev worlds: 1.3).
+    :ivar blocked_share: wanted share of blocked tasks (the bundled dev worlds: 4 of 6).
     :ivar tries_per_task: candidate starts drawn per wanted task before giving up on the quota.
     :ivar goals_per_try: goals drawn per start; the first of the wanted kind is planned.
     """
@@ -68,7 +68,7 @@ def true_grid(world: World) -> OccupancyGrid:
 
 
 def length_window(world: World) -> tuple[float, float]:
-    """The default task length window (m): shared/worlds' 15-60 m, shrunk for a small world to 0.3-1.5
+    """The default task length window (m): the bundled dev worlds' 15-60 m, shrunk for a small world to 0.3-1.5
     times the diagonal of its free space's bounding box."""
     m = world.static_map
     cells = np.argwhere(m.free_mask)
@@ -93,7 +93,7 @@ def endpoints(world: World, params: TaskParams = TaskParams()) -> np.ndarray:
 
 def make_tasks(world: World, n: int, seed: int, *, min_length_m: float, max_length_m: float,
                params: TaskParams = TaskParams()) -> list[dict]:
-    """Up to ``n`` tasks whose planned length lies in [min_length_m, max_length_m], as shared/worlds dicts:
+    """Up to ``n`` tasks whose planned length lies in [min_length_m, max_length_m], as the bundled tasks files hold them:
     id, start [x, y], start_yaw, goal [x, y], straight_m, optimal_m, ratio, blocked, path (corners, start
     and goal included). Deterministic for a world and seed.
 
@@ -176,7 +176,7 @@ def task_seed(seed: int, name: str) -> int:
 def write_world_set(out_dir: str | Path, worlds: list[tuple[str, World]], tasks_per_world: int, seed: int, *,
                     set_name: str = "generalisation", params: TaskParams = TaskParams()) -> Path:
     """Write each world as ``NAME.yaml`` + ``NAME.pgm`` (map_server, trinary) + ``NAME.tasks.json``, and a
-    ``worlds.json`` index, in the shared/worlds layout; returns the index's path.
+    ``worlds.json`` index, in the layout of the bundled dev worlds; returns the index's path.
 
     Task lengths follow :func:`length_window`. The people, which a map file cannot hold, are listed in the
     index entry (path, speed, radius, phase) so a loader can put them back.
