@@ -21,18 +21,29 @@ precedence (the first that fires decides; every override is reported with its re
 4. **Braking envelope** (ours): forward speed is capped so that the robot's footprint plus ``clearance_m``
    can stop ``stop_margin_m`` short of the first return on its arc, with one ``latency_s`` of reaction and
    braking at ``brake_m_s2``.
-5. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
+5. **Wedged** (ours): the policy has asked to move forward for ``wedge_s`` while the robot has neither
+   moved ``wedge_progress_m`` nor turned ``wedge_turn_rad`` (the envelope holds it and the turn guard
+   refuses the turn the policy wants): back straight off at ``creep_m_s`` for ``wedge_backoff_s``, on the
+   mirrored sweep (so only as far as the room behind allows), or, with no room behind, turn for the same
+   time toward the side that turns freer. Measured without it: a robot nosed into a door jamb, asking
+   again and again for forward-left, stood 450 s of a 600 s mission, its command cycling between a
+   small left turn the guard allowed and the right turn it substituted (two of the 40 generalisation
+   buildings).
+6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
    turn if the front is blocked, for ``escape_s``.
-6. **Turn blocked** (ours): every turn in place (``|v| <= min_forward_m_s``), the policy's and the
+7. **Turn blocked** (ours): every turn in place (``|v| <= min_forward_m_s``), the policy's and the
    supervisor's own (front obstacle, contact turn, stuck escape), is swept with the polygon over the angle
    the robot would turn in ``turn_window_s`` plus its braking at ``rot_accel_rad_s2``. If a corner would
-   come within the clearance band of a return, the turn is refused: the opposite direction if that one is
+   come within the clearance band of a return, the turn is slowed to the rate that can still stop within
+   the free angle (down to ``min_turn_rad_s``: a turn toward a corner a few degrees away is progress, and
+   refusing it outright left the robot trading a small turn for the opposite one, cycle after cycle),
+   else refused: the opposite direction if that one is
    free (a latched turn, the front-obstacle direction or a manoeuvre's, is flipped with it), else a
    ``creep_m_s`` straight move, forward if the envelope lets it go at that speed, else backward on the
    mirrored scan, else zero. The command as finally sent (after the ramps and the envelope) is swept once
    more and its rotation cut to zero if it is still blocked: the robot may still be spinning the old way.
-7. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
+8. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
    Slowing down is never ramped here: the firmware's own deceleration does that, and a ramp in the host
    kept a robot rolling at 0.3 m/s into a wall after the policy had asked it to stop (measured).
 
@@ -111,10 +122,15 @@ class SafetyParams:
     min_forward_m_s: float = 0.02  # |v| up to this is a turn in place (swept as a rotation)
     turn_window_s: float = 0.5  # a turn in place is swept over this long at its rate, plus its braking
     creep_m_s: float = 0.1  # the straight move when no turn in place is free
+    min_turn_rad_s: float = 0.3  # a blocked turn is slowed to what can stop in the free angle (>= 0.17 rad), down to this
     min_creep_m_s: float = 0.03  # boxed in (no turn, no creep keeps the band): the speed it inches at
     contact_backoff_s: float = 1.0
     contact_backoff_speed: float = 0.1
     contact_turn_s: float = 1.0
+    wedge_s: float = 3.0  # asking to go forward this long without moving or turning: back off
+    wedge_progress_m: float = 0.05
+    wedge_turn_rad: float = 0.3
+    wedge_backoff_s: float = 2.0  # at creep_m_s: 0.2 m, enough for the nose to turn clear of a jamb
     stuck_window_s: float = 40.0  # GDAE freeze_rate 400 iterations at 10 Hz
     stuck_std_m: float = 0.16  # GDAE stddev_threshold
     escape_s: float = 0.8  # GDAE: 8 steps
@@ -360,6 +376,7 @@ class SafetySupervisor:
         self._manoeuvre: tuple[str, float, tuple[float, float]] | None = None  # rule, until, command
         self._queued_turn: tuple[float, tuple[float, float]] | None = None
         self._history: deque[tuple[float, float, float]] = deque()  # t, x, y relative to _ref
+        self._progress: tuple[float, float, float, float] | None = None  # t, x, y, yaw of the last progress
         self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
@@ -430,6 +447,17 @@ class SafetySupervisor:
                 self._manoeuvre = ("contact_turn", until2, cmd2)
                 return "contact_turn", cmd2
         v, w = float(action[0]), float(action[1])
+        if self._wedged(t, v, pose):
+            back = self._free(sweep, p.creep_m_s, 0.0, reverse=True)
+            if self._braking_speed(back) >= p.creep_m_s:
+                cmd = (-p.creep_m_s, 0.0)
+            else:
+                left = sweep.free_turn(1.0, math.pi / 2, p.arc_step_m)
+                right = sweep.free_turn(-1.0, math.pi / 2, p.arc_step_m)
+                cmd = (0.0, 0.5 * p.turn_speed * (1.0 if left >= right else -1.0))
+            self._manoeuvre = ("wedged", t + p.wedge_backoff_s, cmd)
+            self._progress = None
+            return "wedged", cmd
         if v > p.min_forward_m_s and self._free(sweep, v, w) + p.footprint.front < p.front_min_m:
             if self._turn_sign == 0.0:
                 self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
@@ -459,6 +487,9 @@ class SafetySupervisor:
         if abs(v) > p.min_forward_m_s or w == 0.0 or not self._turn_blocked(sweep, w, state):
             self._creep_sign = 0.0
             return command, False
+        slow = self._stoppable_turn_rate(sweep, w)
+        if slow >= p.min_turn_rad_s:
+            return (0.0, math.copysign(min(slow, abs(w)), w)), True
         if not self._turn_blocked(sweep, -w, state):
             return (0.0, -w), True
         order = ([self._creep_sign] if self._creep_sign else []) + ([-1.0, 1.0] if front_blocked else [1.0, -1.0])
@@ -515,6 +546,16 @@ class SafetySupervisor:
             rate = max(rate, abs(state.w))
         angle = rate * p.turn_window_s + rate * rate / (2.0 * p.rot_accel_rad_s2)
         return sweep.free_turn(w, angle, p.arc_step_m) < angle
+
+    def _stoppable_turn_rate(self, sweep: _Sweep, w: float) -> float:
+        """The fastest rate (rad/s) of a turn in place toward the sign of ``w`` that can run for
+        ``turn_window_s`` and brake at ``rot_accel_rad_s2`` within the angle that is free that way (the
+        rotational twin of :meth:`_braking_speed`)."""
+        p = self.p
+        a, window = p.rot_accel_rad_s2, p.turn_window_s
+        reach = abs(w) * window + w * w / (2.0 * a)
+        free = sweep.free_turn(w, reach, p.arc_step_m)
+        return a * (-window + math.sqrt(window * window + 2.0 * free / a))
 
     def _envelope(self, command: tuple[float, float], state: RobotState, sweep: _Sweep) -> tuple[float, float]:
         """``command`` with its speed capped by the braking envelope on the arc the robot will follow.
@@ -602,6 +643,19 @@ class SafetySupervisor:
             self._sums = [sum(e[1] for e in h), sum(e[2] for e in h),
                           sum(e[1] ** 2 for e in h), sum(e[2] ** 2 for e in h)]
             self._updates = 0
+
+    def _wedged(self, t: float, v: float, pose: Pose2) -> bool:
+        """Has the policy asked to go forward (``v``) for ``wedge_s`` with the robot neither moving nor
+        turning meaningfully? The clock restarts whenever the robot makes progress or the policy asks for
+        no forward motion."""
+        p = self.p
+        x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+        last = self._progress
+        if (v <= p.min_forward_m_s or last is None or math.hypot(x - last[1], y - last[2]) > p.wedge_progress_m
+                or abs(math.remainder(yaw - last[3], math.tau)) > p.wedge_turn_rad):
+            self._progress = (t, x, y, yaw)
+            return False
+        return t - last[0] >= p.wedge_s
 
     def _stuck(self, t: float) -> bool:
         h = self._history

@@ -412,3 +412,46 @@ def test_by_default_a_wall_ahead_is_braked_for_without_stop_and_turn() -> None:
     cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.5), scan, (0, 0, 0))
     assert ev is not None and ev.rule == "braking_envelope"
     assert cmd[0] < 0.5
+
+
+def jamb_scan() -> Scan:
+    """The robot nosed into a door jamb: a wall 0.055 m ahead of its front face on the right half only,
+    open to the left. Forward is braked to zero and a left turn swings the front-right corner into the
+    jamb within a few degrees; straight back is free."""
+    x = P3DX.front + 0.055
+    return segment_scan([((x, -0.09), (x, -3.0))])
+
+
+def test_a_robot_wedged_against_a_jamb_backs_off() -> None:
+    """The policy asks again and again for forward-left; the robot, held by the envelope and the turn
+    guard, does not move. After ``wedge_s`` the supervisor backs it straight off, then hands back."""
+    p = SafetyParams(**FAST)
+    s = SafetySupervisor(p)
+    scan = jamb_scan()
+    commands = []
+    for k in range(int((p.wedge_s + 1.0) / 0.1)):
+        cmd, ev = s.filter(k * 0.1, (0.25, 1.0), _state(), scan, (0.0, 0.0, 0.0))
+        commands.append((k * 0.1, cmd, ev.rule if ev else ""))
+    assert all(c[0] <= 0.0 for _, c, _ in commands)  # never into the jamb
+    wedged = [(t, c) for t, c, rule in commands if rule == "wedged"]
+    assert wedged and wedged[0][0] >= p.wedge_s - 1e-9
+    assert wedged[0][1] == (-p.creep_m_s, 0.0)
+    # Moving clears the clock: a robot that makes way is never called wedged.
+    s = SafetySupervisor(p)
+    rules = [s.filter(k * 0.1, (0.25, 1.0), _state(), scan, (0.01 * k, 0.0, 0.0))[1] for k in range(60)]
+    assert not any(e is not None and e.rule == "wedged" for e in rules)
+
+
+def test_a_blocked_turn_is_slowed_to_what_stops_in_the_free_angle() -> None:
+    """A wall stub behind the rear-left corner, which a counter-clockwise turn swings back into it after
+    about 0.38 rad: a full-rate turn would not stop in time, a slower one does, and the guard sends the
+    slower one rather than refusing the turn."""
+    p = SafetyParams(**FAST)
+    stub = [((-0.39, 0.0), (-0.39, 0.30))]
+    points = scan_points_in_robot(segment_scan(stub), (0.0, 0.0, 0.0))
+    free = free_turn_angle(points, 1.0, P3DX, p.clearance_m, math.pi, p.arc_step_m)
+    assert 0.17 < free < 0.75  # blocked at 1 rad/s (0.75 rad to turn and stop), free for a slower turn
+    cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, 1.0), _state(), segment_scan(stub), (0, 0, 0))
+    assert ev.rule == "turn_blocked" and cmd[0] == 0.0 and p.min_turn_rad_s <= cmd[1] < 1.0
+    rate = cmd[1]
+    assert rate * p.turn_window_s + rate * rate / (2 * p.rot_accel_rad_s2) <= free + 1e-9
