@@ -1,30 +1,115 @@
-"""Localisation figures: ATE over emulator runs with realistic odometry error, EKF update and scan-match cost.
+"""Localisation figures: trajectory error over emulator runs, EKF update and scan-match cost.
 
-Prints one JSON object; keys carry their units. Run: ``python benchmarks/odometry.py`` (about 3 minutes).
+The emulator is a realistic robot by default: scanner noise 0.015 m with 1 % dropouts, wheel radii off
+by -0.5 % / +1 % with 1 % slip, and a gyro with 0.5 deg/s bias (``--ideal``: none of these). The error
+of the fused and of the raw wheel-odometry pose against the emulator's truth is evo's APE and RPE
+(:mod:`explorer.trajectory_error`), the computation the run report uses.
+
+Prints one JSON object; keys carry their units. Run: ``python benchmarks/odometry.py [--ideal]``
+(about a minute on two cores).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
 import platform
 import statistics
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+from unittest import mock
 
 import numpy as np
 from scipy import ndimage
 
+from explorer import odometry_trial
+from explorer.localisation import Localiser
 from explorer.mapping.occupancy import OccupancyGrid
-from explorer.odometry_trial import REALISTIC_ODOMETRY_ERROR, run_trial
-from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, run_trial
+from explorer.report import truth_in_map
+from explorer.trajectory_error import TrajectoryError, trajectory_error
+from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.ekf import PoseEkf
-from p3dx_driver.odometry.scan_match import DistanceField, match, scan_points
+from p3dx_driver.odometry.scan_match import DistanceField, MatchResult, match, scan_points
 from p3dx_driver.sim.world import World, generate_world
 
 RUNS = ((11, 60.0), (12, 80.0), (13, 100.0))  # (world seed, distance m)
+#: A real scanner's range noise (m, 1 sigma) and fraction of beams that return nothing.
+REALISTIC_RANGE_NOISE_M = 0.015
+REALISTIC_DROPOUT = 0.01
+
+
+@dataclass
+class Tracks:
+    """What :func:`run_trial` estimated (rows ``t, x, y, yaw`` at each scan, map frame) and the emulator
+    it drove; ``run_trial`` itself returns only its own summary errors, not the trajectories evo needs."""
+
+    fused: list[tuple[float, ...]] = field(default_factory=list)
+    raw: list[tuple[float, ...]] = field(default_factory=list)
+    site: Site | None = None
+
+
+@contextmanager
+def recording() -> Iterator[Tracks]:
+    """Record the next :func:`run_trial`: its localiser's fused and raw pose after every scan, and its
+    emulator (whose truth samples carry the SIP stamps the poses are stamped with)."""
+    tracks = Tracks()
+
+    class RecordingLocaliser(Localiser):
+        def on_scan(self, scan: Scan) -> MatchResult | None:
+            result = super().on_scan(scan)
+            tracks.fused.append((scan.stamp, *self.pose))
+            tracks.raw.append((scan.stamp, *self.odom_pose))
+            return result
+
+    class RecordingSite(Site):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            tracks.site = self
+
+    with mock.patch.object(odometry_trial, "Localiser", RecordingLocaliser), \
+            mock.patch.object(odometry_trial, "Site", RecordingSite):
+        yield tracks
+
+
+#: (key suffix, :class:`TrajectoryError` field, decimals) of each figure a run reports.
+FIGURES = (("ape_rmse_m", "ape_rmse_m", 3), ("ape_rmse_pct_of_distance", "ape_rmse_pct", 3),
+           ("ape_final_m", "ape_final_m", 3), ("rpe_rmse_m_per_1m", "rpe_rmse_m", 4))
+
+
+def error_figures(prefix: str, err: TrajectoryError | None) -> dict[str, float | None]:
+    """:data:`FIGURES` keyed ``{prefix}_...``; None where evo had nothing to measure."""
+    out: dict[str, float | None] = {}
+    for key, name, digits in FIGURES:
+        x = math.nan if err is None else getattr(err, name)
+        out[f"{prefix}_{key}"] = round(x, digits) if math.isfinite(x) else None
+    return out
+
+
+def trial(seed: int, distance_m: float, ideal: bool) -> dict:
+    """One route through world ``seed``, judged by evo against the truth in the map frame (the start)."""
+    world = generate_world(seed, size_m=(16.0, 12.0))
+    start = start_in(world)
+    with recording() as tracks:
+        r = run_trial(world, start, distance_m, seed=seed,
+                      odometry_error=OdometryError() if ideal else REALISTIC_ODOMETRY_ERROR,
+                      gyro=None if ideal else REALISTIC_GYRO,
+                      range_noise_m=0.0 if ideal else REALISTIC_RANGE_NOISE_M,
+                      dropout=0.0 if ideal else REALISTIC_DROPOUT)
+    assert tracks.site is not None
+    truth = truth_in_map(tracks.site.robot.ground_truth, start)
+    fused = trajectory_error(np.array(tracks.fused), truth)
+    return {"world_seed": seed, "distance_m": round(r.distance_m, 1),
+            "evo_distance_m": None if fused is None else round(fused.distance_m, 1),
+            **error_figures("fused", fused), **error_figures("raw", trajectory_error(np.array(tracks.raw), truth)),
+            "matches_rejected": r.matches_rejected}
 
 
 def start_in(world: World) -> tuple[float, float, float]:
@@ -73,23 +158,31 @@ def scan_match_ms(world: World, n: int = 30) -> tuple[float, float]:
     return statistics.median(run) * 1e3, statistics.median(build) * 1e3
 
 
-def main() -> None:
-    trials = []
-    for seed, distance in RUNS:
-        world = generate_world(seed, size_m=(16.0, 12.0))
-        r = run_trial(world, start_in(world), distance, seed=seed)
-        trials.append({"world_seed": seed, "distance_m": round(r.distance_m, 1),
-                       "fused_ate_pct_of_distance": round(r.fused_ate_pct, 3), "raw_ate_pct_of_distance": round(r.raw_ate_pct, 3),
-                       "fused_final_error_m": round(r.fused_final_error_m, 3), "raw_final_error_m": round(r.raw_final_error_m, 3),
-                       "matches_rejected": r.matches_rejected})
+def _max(trials: Sequence[dict], key: str) -> float | None:
+    values = [t[key] for t in trials if t[key] is not None]
+    return max(values) if values else None
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ideal", action="store_true",
+                        help="an ideal emulator: no scanner noise or dropouts, exact wheels, no gyro")
+    ideal = parser.parse_args(argv).ideal
+    trials = [trial(seed, distance, ideal) for seed, distance in RUNS]
     ekf_us = ekf_update_us()
     match_ms, field_ms = scan_match_ms(generate_world(11, size_m=(16.0, 12.0)))
-    err = REALISTIC_ODOMETRY_ERROR
+    err = OdometryError() if ideal else REALISTIC_ODOMETRY_ERROR
     print(json.dumps({
+        "emulator": "ideal" if ideal else "realistic",
         "odometry_error": {"left_scale": err.left_scale, "right_scale": err.right_scale, "slip_std_per_0_1s": err.slip_std},
+        "gyro": None if ideal else {"bias_deg_s": REALISTIC_GYRO.bias_deg_s, "noise_deg_s": REALISTIC_GYRO.noise_deg_s},
+        "scanner": {"range_noise_m": 0.0 if ideal else REALISTIC_RANGE_NOISE_M,
+                    "dropout": 0.0 if ideal else REALISTIC_DROPOUT},
+        "trajectory_error": "evo APE (translation, no alignment) and RPE (translation, 1 m of true path)",
         "runs": trials,
-        "fused_ate_pct_of_distance_max": max(t["fused_ate_pct_of_distance"] for t in trials),
-        "raw_ate_pct_of_distance_max": max(t["raw_ate_pct_of_distance"] for t in trials),
+        "fused_ape_rmse_pct_of_distance_max": _max(trials, "fused_ape_rmse_pct_of_distance"),
+        "raw_ape_rmse_pct_of_distance_max": _max(trials, "raw_ape_rmse_pct_of_distance"),
+        "fused_rpe_rmse_m_per_1m_max": _max(trials, "fused_rpe_rmse_m_per_1m"),
         "ekf_odometry_prediction_us": round(ekf_us[0], 1),
         "ekf_scan_match_update_us": round(ekf_us[1], 1),
         "scan_match_720_beams_ms": round(match_ms, 3),

@@ -226,6 +226,11 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
     extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy}
     if site is not None:
         extra["emulator_collisions"] = site.robot.collisions
+    if result.localisation is not None:
+        extra["localisation"] = result.localisation.as_dict()
+    if result.arrival is not None:
+        extra["arrival_check"] = {"confident": result.arrival.confident, "reason": result.arrival.reason,
+                                  "std_toward_goal_m": round(result.arrival.std_toward_goal_m, 4)}
     files = write_report(run_dir, RunRecord.from_mission(result, goal, memory=mission.memory, truth=truth,
                                                          collision_points=collisions, extra=extra), grid=mission.grid)
     typer.echo(("\n" if interactive else "") + files.text)

@@ -51,8 +51,63 @@ class LocaliserParams:
     #: The same limit for scans deskewed with their beam times: the residual smear is odometry's error over
     #: one sweep, so only a turn faster than the robot's own limit is left out.
     max_deskewed_turn_rad_s: float = 0.6
+    #: Error the EKF does not model, per metre driven since the last match that fixed the whole pose: a
+    #: wheel radius off by 1 % is a 1 % error along the way, which the EKF's white odometry noise
+    #: understates by a factor that grows with the distance (it averages out; a radius error does not).
+    drift_per_m: float = 0.01
+    #: Arrival is confident when three standard deviations of the position toward the goal fit in
+    #: this margin (m): the 0.25 m between the 0.5 m arrival radius and the 0.75 m at which a run that
+    #: claims arrival counts as a false one.
+    arrival_margin_m: float = 0.25
+    #: ... and the last this many scans were matched, each correcting the pose by less than
+    #: ``agree_correction_m``: a matcher that jumps is not agreeing with itself.
+    agree_matches: int = 3
+    agree_correction_m: float = 0.05
+    #: The localiser has lost track when it drove this far (m) without one accepted match.
+    lost_after_m: float = 3.0
     match: MatchParams = MatchParams()
     noise: EkfNoise = EkfNoise()
+
+
+@dataclass(frozen=True, slots=True)
+class ArrivalCheck:
+    """Is the pose good enough to say the robot is at the goal? With the figures behind the verdict."""
+
+    confident: bool
+    #: Standard deviation (m) of the position toward the goal: the EKF's, plus the unmodelled drift.
+    std_toward_goal_m: float
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class LocalisationHealth:
+    """How the localiser fared over a run: for the report and summary.json."""
+
+    scans: int
+    matches_accepted: int
+    matches_rejected: int
+    #: Not matched: turning too fast, no valid return, or a timestamp going backwards.
+    scans_skipped: int
+    scans_invalid: int
+    scans_out_of_order: int
+    closures_applied: int
+    closures_rejected: int
+    #: Pose covariance (x, y, yaw) at the end, 3 x 3 row-major, and its standard deviations.
+    final_pose_cov: tuple[tuple[float, ...], ...]
+    final_pose_std_m: tuple[float, float, float]
+    #: The longest drive (m) without an accepted match, and whether it exceeded ``lost_after_m``.
+    longest_unmatched_m: float
+    lost_track: bool
+
+    @property
+    def match_rate(self) -> float:
+        """Accepted matches over match attempts (0 when none was attempted)."""
+        attempts = self.matches_accepted + self.matches_rejected
+        return self.matches_accepted / attempts if attempts else 0.0
+
+    def as_dict(self) -> dict:
+        """JSON-ready, with the match rate."""
+        return {name: getattr(self, name) for name in self.__slots__} | {"match_rate": round(self.match_rate, 4)}
 
 
 class Localiser:
@@ -80,6 +135,16 @@ class Localiser:
         #: Scans matched but not yet mapped, with the pose to map them at (see :meth:`maintain`).
         self._pending: list[tuple[Scan, Pose2]] = []
         self._last_scan_t: float | None = None
+        self.scans_invalid = 0
+        self.scans_out_of_order = 0
+        self.closures_applied = 0
+        self.closures_rejected = 0
+        #: Distance (m) since the last match that fixed the whole pose, and since the last accepted one.
+        self.unanchored_m = 0.0
+        self.unmatched_m = 0.0
+        self.longest_unmatched_m = 0.0
+        #: Correction (m) of the recent match attempts, newest last; None for a rejected one.
+        self._recent: deque[float | None] = deque(maxlen=max(1, params.agree_matches))
 
     # ------------------------------------------------------------------ inputs
     def on_state(self, state: RobotState) -> None:
@@ -98,7 +163,12 @@ class Localiser:
         dt = state.stamp - t0
         if dt <= 0:
             return
-        self.ekf.predict_odometry(between(prev, odom), dt, state.gyro_rad_s)
+        delta = between(prev, odom)
+        self.ekf.predict_odometry(delta, dt, state.gyro_rad_s)
+        step = math.hypot(delta[0], delta[1])
+        self.unanchored_m += step
+        self.unmatched_m += step
+        self.longest_unmatched_m = max(self.longest_unmatched_m, self.unmatched_m)
         self._last_odom = (state.stamp, odom)
         self._history.append((state.stamp, self.ekf.pose))
 
@@ -118,6 +188,14 @@ class Localiser:
         ``max_match_turn_rad_s`` the pose is left to odometry and the gyro, and the scan is not mapped.
         """
         if self.ekf is None:
+            return None
+        if self._last_scan_t is not None and scan.stamp <= self._last_scan_t:
+            self.scans_out_of_order += 1  # a clock step or a replayed packet: never fused, never mapped
+            self.matches_skipped += 1
+            return None
+        if not bool(np.any(scan.valid)):
+            self.scans_invalid += 1  # a blinded or failing scanner: nothing to match, nothing to map
+            self.matches_skipped += 1
             return None
         result = None
         self._scans += 1
@@ -141,11 +219,16 @@ class Localiser:
             self.last_match = result
             if result.accepted:
                 self.matches_accepted += 1
+                self._recent.append(math.hypot(result.pose[0] - at[0], result.pose[1] - at[1]))
                 now = compose(result.pose, between(at, self.ekf.pose))
                 self.ekf.update_pose(now, result.covariance)
                 at = result.pose
+                self.unmatched_m = 0.0
+                if result.reason == "ok":  # the whole pose fixed, not only across a corridor
+                    self.unanchored_m = 0.0
             else:
                 self.matches_rejected += 1
+                self._recent.append(None)
         self._last_scan_t = scan.stamp
         if self.params.update_map and not turning:
             self._pending.append((scan, at))
@@ -201,6 +284,50 @@ class Localiser:
     def map_to_odom(self) -> Pose2:
         """``map -> odom``, so that map -> odom -> base_link equals the fused pose."""
         return compose(self.pose, inverse(self.odom_pose))
+
+    def position_covariance(self) -> np.ndarray:
+        """2 x 2 covariance of the position (m^2): the EKF's, plus the unmodelled drift since the last full
+        fix (isotropic: which way a scale or heading error pushes depends on the path since)."""
+        if self.ekf is None:
+            return np.zeros((2, 2))
+        drift = (self.params.drift_per_m * self.unanchored_m) ** 2
+        return self.ekf.covariance[:2, :2] + drift * np.eye(2)
+
+    def arrival_check(self, goal_xy: tuple[float, float]) -> ArrivalCheck:
+        """May the mission say it is at ``goal_xy``? Only if three standard deviations of the position
+        toward the goal fit in ``arrival_margin_m`` and the last ``agree_matches`` scans were all matched
+        with corrections under ``agree_correction_m``.
+
+        Toward the goal, because that is the error that turns an arrival into a false one; when the
+        estimate sits on the goal itself, the worst direction is taken.
+        """
+        p = self.params
+        cov = self.position_covariance()
+        x, y, _ = self.pose
+        d = np.array([goal_xy[0] - x, goal_xy[1] - y])
+        n = float(np.hypot(*d))
+        std = math.sqrt(float(d @ cov @ d) / n**2) if n > 1e-3 else math.sqrt(float(np.linalg.eigvalsh(cov)[-1]))
+        if 3.0 * std > p.arrival_margin_m:
+            return ArrivalCheck(False, std, f"pose std toward the goal {std:.2f} m (3 sigma over {p.arrival_margin_m:.2f} m)")
+        recent = list(self._recent)
+        if len(recent) < p.agree_matches or any(c is None for c in recent):
+            return ArrivalCheck(False, std, f"the last {p.agree_matches} scans were not all matched")
+        worst = max(c for c in recent if c is not None)
+        if worst > p.agree_correction_m:
+            return ArrivalCheck(False, std, f"the last matches disagree (a correction of {worst:.2f} m)")
+        return ArrivalCheck(True, std, "confident")
+
+    def health(self) -> LocalisationHealth:
+        """The run's figures so far (see :class:`LocalisationHealth`)."""
+        cov = self.ekf.covariance[:3, :3] if self.ekf is not None else np.zeros((3, 3))
+        cov = cov.copy()
+        cov[:2, :2] = self.position_covariance()
+        std = tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(cov))
+        return LocalisationHealth(self._scans + self.scans_invalid + self.scans_out_of_order, self.matches_accepted,
+                                  self.matches_rejected, self.matches_skipped, self.scans_invalid,
+                                  self.scans_out_of_order, self.closures_applied, self.closures_rejected,
+                                  tuple(tuple(float(v) for v in row) for row in cov), std,  # type: ignore[arg-type]
+                                  round(self.longest_unmatched_m, 3), self.longest_unmatched_m > self.params.lost_after_m)
 
     def estimate(self) -> PoseEstimate | None:
         """The fused pose and twist in nav_msgs/Odometry form."""

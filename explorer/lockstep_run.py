@@ -7,11 +7,14 @@ stack is on the byte path: the emulated ARCOS robot and RPLIDAR over lockstep li
 localiser, the global layer, the ONNX policy and the safety supervisor. The record judges the run on the
 truth, never on what the mission claimed: *reached* needs the true pose within :data:`REACHED_M` of the
 goal, a *false reached* is a claim the truth does not back, and an *unreachable with a frontier left*
-is a give-up while the mission's own final map still held a frontier the planner reaches.
+is a give-up while the mission's own final map still held a frontier the planner reaches. The fused
+pose is judged on the truth too, by evo (:mod:`explorer.trajectory_error`): ``ape_rmse_m``,
+``ape_rmse_pct`` (of the true distance) and ``rpe_rmse_m`` (per metre), None without two poses to compare.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -21,6 +24,8 @@ from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
 from explorer.planning.frontier import nearest_frontier
 from explorer.planning.path import build_costmap
 from explorer.policy.onnx_policy import OnnxPolicy
+from explorer.report import truth_in_map
+from explorer.trajectory_error import trajectory_error
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
 from p3dx_driver.emulator.cli import lockstep_scanner
@@ -32,6 +37,11 @@ from p3dx_driver.transport.lockstep import LockstepLink
 
 #: The truth must be this close to the goal for a run to count as reached (m).
 REACHED_M = 0.75
+
+
+def _rounded(x: float, digits: int) -> float | None:
+    """``x`` rounded, or None where evo had nothing to measure (NaN: no metre driven), so records stay JSON."""
+    return round(x, digits) if math.isfinite(x) else None
 
 
 def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, realistic: bool = False,
@@ -68,6 +78,9 @@ def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, rea
         costmap = build_costmap(mission.grid, mission.step_params.planner)
         frontier_left = nearest_frontier(costmap, np.array(pose), None, mission.step_params.frontier,
                                          mission.step_params.planner) is not None
+    # the mission's map frame is the robot's start pose, so the truth goes into it from the task's start
+    pose_error = trajectory_error(np.array(result.trajectory, dtype=float).reshape(-1, 4),
+                                  truth_in_map(site.robot.ground_truth, start))
     c = np.array(result.cycle_compute_s) * 1e3
     total = np.array(result.cycle_total_s) * 1e3
     record = {"task": task["id"], "outcome": result.outcome, "reason": result.reason, "reached": reached,
@@ -79,6 +92,9 @@ def run_task(world: World, task: dict, strategy: str, policy: OnnxPolicy, *, rea
             "cycle_p99_ms": round(float(np.percentile(c, 99)), 3) if c.size else None,
             "cycle_total_median_ms": round(float(np.median(total)), 3) if total.size else None,
             "cycle_total_p99_ms": round(float(np.percentile(total, 99)), 3) if total.size else None,
-            "first_motion_s": result.first_motion_s}
+            "first_motion_s": result.first_motion_s,
+            "ape_rmse_m": None if pose_error is None else round(pose_error.ape_rmse_m, 3),
+            "ape_rmse_pct": None if pose_error is None else _rounded(pose_error.ape_rmse_pct, 2),
+            "rpe_rmse_m": None if pose_error is None else _rounded(pose_error.rpe_rmse_m, 3)}
     record["result"] = result
     return record

@@ -25,7 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
-from explorer.localisation import Localiser, LocaliserParams
+from explorer.localisation import ArrivalCheck, LocalisationHealth, Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
@@ -62,6 +62,14 @@ class MissionConfig:
     map_period_s: float = 1.0
     #: Scans to wait for at start before declaring the laser dead (s).
     first_scan_timeout_s: float = 3.0
+    #: Inside the arrival radius by the estimate but not confident of the pose (see
+    #: :meth:`Localiser.arrival_check`): turn in place and keep matching for at most this long (s) before
+    #: ending "unconfirmed". A full turn at the search rate takes 21 s.
+    confirm_arrival_s: float = 30.0
+    #: Inside the radius and confident, drive on until this close by the estimate (m), or until no
+    #: closer for ``settle_s`` (a goal by a wall): see :class:`_Arrival`. The policy was trained to 0.3 m.
+    arrival_depth_m: float = 0.3
+    settle_s: float = 4.0
 
 
 @dataclass
@@ -87,7 +95,7 @@ class CycleInfo:
 class MissionResult:
     """How the mission ended, with the figures the report needs."""
 
-    outcome: str  # "reached", "unreachable", "timeout", "interrupted", "laser_failed", "link_lost"
+    outcome: str  # "reached", "unconfirmed", "unreachable", "timeout", "interrupted", "laser_failed", "link_lost"
     reason: str
     duration_s: float
     distance_m: float
@@ -101,10 +109,52 @@ class MissionResult:
     waypoints: list[tuple[float, float]] = field(default_factory=list)
     safety_events: list[SafetyEvent] = field(default_factory=list)
     first_motion_s: float | None = None
+    localisation: LocalisationHealth | None = None
+    #: The last arrival check made (None if the estimate never came within the arrival radius).
+    arrival: ArrivalCheck | None = None
 
     @property
     def success(self) -> bool:
         return self.outcome == "reached"
+
+
+class _Arrival:
+    """Inside the arrival radius by the estimate: is the robot there? (GOAL_REACHED, GOAL_UNREACHABLE for
+    "unconfirmed", or the decision to act on meanwhile.)
+
+    Two things make an estimate claim an arrival the truth does not back. A pose the localiser is not sure
+    of (a corridor, matches failing or jumping): then the robot turns in place, matching every scan,
+    until :meth:`Localiser.arrival_check` is confident, for at most ``confirm_arrival_s``. And a confident
+    pose that is still off, because the map it matches against drifted: its error is not in any
+    covariance, so the robot does not stop at the radius's edge but drives on toward the goal until it is
+    within ``arrival_depth_m`` (or has stopped getting closer for ``settle_s``), which leaves that error
+    the whole radius instead of its rim.
+    """
+
+    def __init__(self, localiser: Localiser, config: MissionConfig) -> None:
+        self.localiser, self.config = localiser, config
+        self._confirming_since: float | None = None
+        self._best: tuple[float, float] | None = None  # (closest estimate distance, when it was reached)
+
+    def judge(self, rec: MissionResult, decision: Decision, pose: Pose2) -> Decision:
+        cfg, now = self.config, rec.duration_s
+        rec.arrival = check = self.localiser.arrival_check(cfg.goal)
+        if not check.confident:
+            if self._confirming_since is None:
+                self._confirming_since = now
+                log.info("at the goal by the estimate, confirming: %s", check.reason)
+            elif now - self._confirming_since > cfg.confirm_arrival_s:
+                return Decision(Outcome.GOAL_UNREACHABLE, target=decision.target,
+                                reason=f"at the goal by the estimate, but the pose is not confident: {check.reason}")
+            # Turn in place: every scan is matched again, and a turn shows walls the way ahead did not.
+            return Decision(Outcome.SEARCHING, target=decision.target, reason="confirming arrival")
+        distance = math.hypot(cfg.goal[0] - pose[0], cfg.goal[1] - pose[1])
+        if self._best is None or distance < self._best[0] - 0.05:
+            self._best = (distance, now)
+        if distance <= cfg.arrival_depth_m or now - self._best[1] >= cfg.settle_s:
+            return decision
+        goal = np.asarray(cfg.goal, dtype=float)
+        return Decision(Outcome.WAYPOINT, waypoint=goal, target=goal, reason="closing in on the goal")
 
 
 class Mission:
@@ -153,6 +203,7 @@ class Mission:
         prev_action = np.zeros(2)
         last_xy = (0.0, 0.0)
         in_contact = False
+        arrival = _Arrival(self.localiser, cfg)
         try:
             while True:
                 state = robot.read_state()
@@ -176,11 +227,16 @@ class Mission:
                     if self.memory is None:
                         self.memory = NodeMemory.start(cfg.goal, pose)
                     decision = observe(scan, pose, self.grid, self.memory, cfg.goal, self.step_params)
-                    if decision is not None:
-                        self.last_decision = decision
+                    if decision is not None and decision.outcome is Outcome.GOAL_REACHED:
+                        decision = arrival.judge(rec, decision, pose)
                         if decision.outcome is Outcome.GOAL_REACHED:
                             rec.outcome, rec.reason = "reached", decision.reason
                             break
+                        if decision.outcome is Outcome.GOAL_UNREACHABLE:
+                            rec.outcome, rec.reason = "unconfirmed", decision.reason
+                            break
+                    if decision is not None:
+                        self.last_decision = decision
                     select_due = decision is None
                 action = self._action(scan, pose, prev_action)
                 command, event = self.supervisor.filter(state.stamp, action, state, scan, pose)
@@ -212,6 +268,7 @@ class Mission:
             rec.outcome, rec.reason = ("interrupted" if self._stop_requested else "link_lost"), str(exc)
         finally:
             rec.safety_events = list(self.supervisor.events)
+            rec.localisation = self.localiser.health()
             try:
                 robot.stop()
             except Exception as exc:  # the link may be why we are here; close() tries the stop again

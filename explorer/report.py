@@ -7,7 +7,12 @@
                       ground truth when given (green, dashed), waypoints (orange), open / visited /
                       deleted nodes (green / blue / red), POIs, collisions (red stars), start and goal
       summary.json    success, outcome, reason, distance, time, collisions, minimum clearance,
-                      cycle-time statistics (median / p99 / max, ms), truth errors, plus any extra fields
+                      cycle-time statistics (median / p99 / max, ms), plus any extra fields (the
+                      localiser's health under ``localisation``); with truth, evo's figures for the
+                      fused pose (:mod:`explorer.trajectory_error`): ``truth_rmse_m``,
+                      ``truth_max_error_m``, ``truth_final_error_m`` (APE, m), ``truth_ape_rmse_pct``
+                      (APE RMSE as % of the true distance), ``truth_rpe_rmse_m`` (RPE per 1 m, m) and
+                      ``truth_distance_m``
       summary.txt     the short text summary the CLI prints
       map.yaml/.pgm   the final map in map_server format (trinary, free_thresh 0.196, so unknown stays
                       unknown when nav2 or ROS 1 map_server reloads it)
@@ -29,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from explorer.trajectory_error import RPE_DELTA_M, trajectory_error
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.odometry.frames import Pose2, between
 from p3dx_driver.sim.map_file import OccupancyMap, save_map
@@ -142,19 +148,15 @@ def _finite(x: Any) -> Any:
     return x
 
 
-def _truth_errors(traj: np.ndarray | None, truth: np.ndarray | None) -> dict[str, float | None]:
-    """Position error of the fused trajectory against truth, interpolated at the trajectory's times."""
-    if traj is None or truth is None or len(traj) == 0 or len(truth) < 2:
+def _truth_errors(traj: np.ndarray | None, truth: np.ndarray | None) -> dict[str, float]:
+    """summary.json's truth fields, from evo's APE and RPE (:mod:`explorer.trajectory_error`); none
+    without truth or without two poses matched in time."""
+    err = None if traj is None or truth is None else trajectory_error(traj, truth)
+    if err is None:
         return {}
-    tt = truth[:, 0]
-    keep = (traj[:, 0] >= tt[0]) & (traj[:, 0] <= tt[-1])
-    if not keep.any():
-        return {}
-    t = traj[keep, 0]
-    err = np.hypot(traj[keep, 1] - np.interp(t, tt, truth[:, 1]), traj[keep, 2] - np.interp(t, tt, truth[:, 2]))
-    return {"truth_rmse_m": float(np.sqrt(np.mean(err**2))), "truth_max_error_m": float(err.max()),
-            "truth_final_error_m": float(err[-1]),
-            "truth_distance_m": float(np.hypot(np.diff(truth[:, 1]), np.diff(truth[:, 2])).sum())}
+    return {"truth_rmse_m": err.ape_rmse_m, "truth_max_error_m": err.ape_max_m,
+            "truth_final_error_m": err.ape_final_m, "truth_distance_m": err.distance_m,
+            "truth_ape_rmse_pct": err.ape_rmse_pct, "truth_rpe_rmse_m": err.rpe_rmse_m}
 
 
 def summarise(record: RunRecord) -> dict[str, Any]:
@@ -197,30 +199,57 @@ def summarise(record: RunRecord) -> dict[str, Any]:
     return _finite(out)
 
 
+def _num(v: Any, fmt: str) -> str:
+    """``v`` formatted, or ``n/a`` for a missing figure (JSON ``null``, such as an infinite clearance)."""
+    return "n/a" if v is None else format(v, fmt)
+
+
 def summary_text(summary: Mapping[str, Any]) -> str:
     """The few lines the CLI prints at the end of a run."""
-    def num(v: Any, fmt: str) -> str:
-        return "n/a" if v is None else format(v, fmt)
-
     ct = summary.get("cycle_time") or {}
     lines = [
         f"{'SUCCESS' if summary['success'] else 'FAILED'}: {summary['outcome']}"
         + (f" ({summary['reason']})" if summary.get("reason") else ""),
-        f"  time {num(summary['time_s'], '.1f')} s, distance {num(summary['distance_m'], '.2f')} m, "
-        f"final distance to goal {num(summary.get('final_goal_distance_m'), '.2f')} m",
+        f"  time {_num(summary['time_s'], '.1f')} s, distance {_num(summary['distance_m'], '.2f')} m, "
+        f"final distance to goal {_num(summary.get('final_goal_distance_m'), '.2f')} m",
         f"  collisions {summary['collisions']} ({summary['collisions_source'].replace('_', ' ')}), "
-        f"min clearance {num(summary['min_clearance_m'], '.2f')} m, safety overrides {summary['safety_overrides']}",
-        f"  cycle time median {num(ct.get('median_ms'), '.1f')} ms, p99 {num(ct.get('p99_ms'), '.1f')} ms, "
-        f"max {num(ct.get('max_ms'), '.1f')} ms over {ct.get('count', 0)} cycles (SIP to command)",
+        f"min clearance {_num(summary['min_clearance_m'], '.2f')} m, safety overrides {summary['safety_overrides']}",
+        f"  cycle time median {_num(ct.get('median_ms'), '.1f')} ms, p99 {_num(ct.get('p99_ms'), '.1f')} ms, "
+        f"max {_num(ct.get('max_ms'), '.1f')} ms over {ct.get('count', 0)} cycles (SIP to command)",
     ]
     tt = summary.get("cycle_time_total") or {}
     if tt.get("count"):
-        lines.append(f"  whole cycle with mapping and planning: median {num(tt.get('median_ms'), '.1f')} ms, "
-                     f"p99 {num(tt.get('p99_ms'), '.1f')} ms, max {num(tt.get('max_ms'), '.1f')} ms")
+        lines.append(f"  whole cycle with mapping and planning: median {_num(tt.get('median_ms'), '.1f')} ms, "
+                     f"p99 {_num(tt.get('p99_ms'), '.1f')} ms, max {_num(tt.get('max_ms'), '.1f')} ms")
     if "truth_rmse_m" in summary:
-        lines.append(f"  pose error vs truth: rmse {summary['truth_rmse_m']:.3f} m, "
-                     f"final {summary['truth_final_error_m']:.3f} m")
+        lines.append(f"  pose error vs truth: APE rmse {summary['truth_rmse_m']:.3f} m "
+                     f"({_num(summary.get('truth_ape_rmse_pct'), '.2f')} % of {summary['truth_distance_m']:.1f} m), "
+                     f"final {summary['truth_final_error_m']:.3f} m, RPE rmse "
+                     f"{_num(summary.get('truth_rpe_rmse_m'), '.3f')} m per {RPE_DELTA_M:g} m")
+    loc = summary.get("localisation")
+    if isinstance(loc, Mapping):
+        lines += _localisation_lines(loc)
     return "\n".join(lines)
+
+
+def _localisation_lines(loc: Mapping[str, Any]) -> list[str]:
+    """The localiser's health in one line, and a warning when it lost track: on a real robot there is no
+    truth to show a wrong pose, so the person reading the summary must be told.
+
+    The position std is ``sqrt(std_x² + std_y²)``, the spread of the position as a distance.
+    """
+    rate = loc.get("match_rate")
+    std = list(loc.get("final_pose_std_m") or ())
+    xy = std[:2] if len(std) >= 2 and None not in std[:2] else None
+    yaw = std[2] if len(std) >= 3 else None
+    lines = [f"  localisation: matches {_num(None if rate is None else 100.0 * rate, '.0f')} % "
+             f"({loc.get('matches_rejected', 'n/a')} rejected, {loc.get('scans_skipped', 'n/a')} skipped), "
+             f"closures {loc.get('closures_applied', 'n/a')}, "
+             f"final pose std {_num(None if xy is None else math.hypot(*xy), '.2f')} m / "
+             f"{_num(None if yaw is None else math.degrees(yaw), '.1f')} deg"]
+    if loc.get("lost_track"):
+        lines.append("  WARNING: the localiser lost track during this run; the pose above may be wrong")
+    return lines
 
 
 def _as_map(grid: Any) -> OccupancyMap | None:

@@ -55,7 +55,11 @@ def test_report_files_and_summary(tmp_path: Path) -> None:
     ct = summary["cycle_time"]
     assert ct["count"] == 100 and ct["median_ms"] == pytest.approx(10.0) and ct["max_ms"] == pytest.approx(50.0)
     assert 10.0 < ct["p99_ms"] <= 50.0
-    assert summary["truth_rmse_m"] == pytest.approx(0.05)
+    assert summary["truth_rmse_m"] == pytest.approx(0.05) and summary["truth_final_error_m"] == pytest.approx(0.05)
+    assert summary["truth_distance_m"] == pytest.approx(1.98)  # 0.2 m/s over the 9.9 s both cover
+    assert summary["truth_ape_rmse_pct"] == pytest.approx(100.0 * 0.05 / 1.98)
+    assert summary["truth_rpe_rmse_m"] == pytest.approx(0.0, abs=1e-9)  # a constant offset is no drift
+    assert "APE rmse 0.050 m (2.53 % of 2.0 m)" in files.text and "RPE rmse 0.000 m per 1 m" in files.text
     assert summary["safety_rules"] == {"front_stop": 1} and summary["seed"] == 7 and summary["strategy"] == "idle"
     assert files.summary_txt.read_text().strip() == files.text
     assert "SUCCESS" in files.text and "p99" in files.text
@@ -75,6 +79,21 @@ def test_failed_run_without_map_or_truth(tmp_path: Path) -> None:
     assert summary["collisions_source"] == "bumpers_and_stalls" and summary["cycle_time"]["median_ms"] is None
     assert files.map_yaml is None and not (tmp_path / "map.yaml").exists()
     assert "FAILED" in summary_text(summary) and "n/a" in summary_text(summary)
+
+
+def test_localisation_health_in_the_text() -> None:
+    summary = {
+        "success": True, "outcome": "reached", "time_s": 1.0, "distance_m": 1.0, "collisions": 0,
+        "collisions_source": "ground_truth", "min_clearance_m": 1.0, "safety_overrides": 0,
+        "localisation": {"match_rate": 0.968, "matches_rejected": 12, "scans_skipped": 3, "closures_applied": 2,
+                         "final_pose_std_m": [0.018, 0.024, math.radians(0.6)], "lost_track": False}}
+    text = summary_text(summary)
+    assert "  localisation: matches 97 % (12 rejected, 3 skipped), closures 2, final pose std 0.03 m / 0.6 deg" in text
+    assert "WARNING" not in text
+    summary["localisation"] = {"lost_track": True, "final_pose_std_m": [None, None, None]}  # inf std -> null
+    text = summary_text(summary)
+    assert "matches n/a %" in text and "final pose std n/a m / n/a deg" in text
+    assert text.endswith("  WARNING: the localiser lost track during this run; the pose above may be wrong")
 
 
 def test_truth_is_expressed_in_the_start_frame() -> None:
