@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from explorer.mapping.loop_closure import ClosureParams, Correction, LoopCloser
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.deskew import deskew
@@ -65,6 +66,8 @@ class LocaliserParams:
     agree_correction_m: float = 0.05
     #: The localiser has lost track when it drove this far (m) without one accepted match.
     lost_after_m: float = 3.0
+    #: Keyframes, loop closure and the map re-rendered after one (None: off).
+    closure: ClosureParams | None = ClosureParams()
     match: MatchParams = MatchParams()
     noise: EkfNoise = EkfNoise()
 
@@ -137,8 +140,9 @@ class Localiser:
         self._last_scan_t: float | None = None
         self.scans_invalid = 0
         self.scans_out_of_order = 0
-        self.closures_applied = 0
-        self.closures_rejected = 0
+        self.closer = LoopCloser(laser_mount, grid.params, params.closure) if params.closure is not None else None
+        #: Odometry distance driven (m).
+        self.travelled_m = 0.0
         #: Distance (m) since the last match that fixed the whole pose, and since the last accepted one.
         self.unanchored_m = 0.0
         self.unmatched_m = 0.0
@@ -166,6 +170,7 @@ class Localiser:
         delta = between(prev, odom)
         self.ekf.predict_odometry(delta, dt, state.gyro_rad_s)
         step = math.hypot(delta[0], delta[1])
+        self.travelled_m += step
         self.unanchored_m += step
         self.unmatched_m += step
         self.longest_unmatched_m = max(self.longest_unmatched_m, self.unmatched_m)
@@ -243,7 +248,12 @@ class Localiser:
         """
         for scan, at in self._pending:
             self.grid.update(scan, at, self.laser_mount)
+            if self.closer is not None:
+                self.closer.observe(scan, at, self.travelled_m)
         self._pending.clear()
+        correction = self.closer.step() if self.closer is not None else None
+        if correction is not None:
+            self._apply(correction)
         p = self.params
         if self._last_scan_t is None or self._scans < self.params.warmup_scans:
             return
@@ -333,7 +343,26 @@ class Localiser:
         """The fused pose and twist in nav_msgs/Odometry form."""
         return self.ekf.estimate() if self.ekf is not None else None
 
+    @property
+    def closures_applied(self) -> int:
+        return self.closer.applied if self.closer is not None else 0
+
+    @property
+    def closures_rejected(self) -> int:
+        return self.closer.rejected if self.closer is not None else 0
+
     # ------------------------------------------------------------------ internals
+    def _apply(self, correction: Correction) -> None:
+        """Swap in a closure's map and move the pose with it, in one step: the matcher never sees the
+        corrected pose against the old map, or the reverse."""
+        assert self.ekf is not None
+        self.grid.assign(correction.grid)
+        self.ekf.transform(correction.delta)
+        self._history = deque(((t, compose(correction.delta, pose)) for t, pose in self._history),
+                              maxlen=self._history.maxlen)
+        self._field = None  # rebuilt on the new map at the next match
+        self._recent.clear()  # matches before the jump say nothing about the pose after it
+
     def _rebuild_field(self, t: float) -> None:
         g = self.grid
         x, y, _ = self.pose

@@ -44,6 +44,12 @@ class TrialResult:
     matches_accepted: int
     matches_rejected: int
     collisions: int
+    #: Rows ``t, x, y, yaw`` in the start frame, one per SIP: the fused pose, raw odometry and the truth.
+    fused: np.ndarray
+    raw: np.ndarray
+    truth: np.ndarray
+    #: The localiser at the end (its map, health and loop closer).
+    localiser: Localiser
 
     @property
     def fused_ate_pct(self) -> float:
@@ -89,22 +95,28 @@ def _route(world: World, start_xy: tuple[float, float], n_goals: int, rng: np.ra
 def run_trial(world: World, start: tuple[float, float, float], distance_m: float, *, seed: int = 0,
               odometry_error: OdometryError = REALISTIC_ODOMETRY_ERROR, gyro: GyroError | None = REALISTIC_GYRO,
               beams: int = 720,
-              range_noise_m: float = 0.01, dropout: float = 0.02, speed: float = 0.4) -> TrialResult:
-    """Drive ``distance_m`` through ``world`` and compare fused and raw odometry with the truth."""
+              range_noise_m: float = 0.01, dropout: float = 0.02, speed: float = 0.4,
+              route: list[tuple[float, float]] | None = None,
+              localiser_params: LocaliserParams = LocaliserParams()) -> TrialResult:
+    """Drive ``distance_m`` through ``world`` and compare fused and raw odometry with the truth.
+
+    The route is ``route`` (world waypoints, followed in order) or, by default, one through random
+    reachable places.
+    """
     rng = np.random.default_rng(seed)
     # The trial's pure-pursuit driver avoids nothing, so walkers must not wait for it: they walk on.
     site = Site(world, EmulatorConfig(start_pose=start, odometry_error=odometry_error, gyro=gyro, seed=seed),
                 walkers_yield=False)
     link = LockstepLink(site.robot)
     angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
-    route = _route(world, start[:2], 40, rng)
-    fused_err, raw_err = [], []
+    route = list(route) if route is not None else _route(world, start[:2], 40, rng)
+    fused_track, raw_track, truth_track = [], [], []
     travelled = 0.0
     with P3dxRobot(link) as robot:
         robot.handshake()
         p = robot.params
         assert p is not None
-        localiser = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad), LocaliserParams())
+        localiser = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad), localiser_params)
         settle_until = robot.clock.now() + (GYRO_SETTLE_S if gyro is not None else 0.0)
         while robot.clock.now() < settle_until:
             robot.read_state()
@@ -123,10 +135,9 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
             truth = site.robot.true_pose
             travelled += math.hypot(truth[0] - last[0], truth[1] - last[1])
             last = truth
-            rel = between(start, truth)
-            fused, raw = localiser.pose, localiser.odom_pose
-            fused_err.append(math.hypot(fused[0] - rel[0], fused[1] - rel[1]))
-            raw_err.append(math.hypot(raw[0] - rel[0], raw[1] - rel[1]))
+            fused_track.append((state.stamp, *localiser.pose))
+            raw_track.append((state.stamp, *localiser.odom_pose))
+            truth_track.append((state.stamp, *between(start, truth)))
             # pure pursuit on the truth, toward the first route point at least 0.6 m away
             while i < len(route) - 1 and math.hypot(route[i][0] - truth[0], route[i][1] - truth[1]) < 0.6:
                 i += 1
@@ -136,7 +147,9 @@ def run_trial(world: World, start: tuple[float, float, float], distance_m: float
             if i == len(route) - 1 and math.hypot(gx - truth[0], gy - truth[1]) < 0.3:
                 break
         duration = robot.clock.now() - t_start
-    fe, re_ = np.array(fused_err), np.array(raw_err)
+    fused_a, raw_a, truth_a = np.array(fused_track), np.array(raw_track), np.array(truth_track)
+    fe = np.hypot(*(fused_a[:, 1:3] - truth_a[:, 1:3]).T)
+    re_ = np.hypot(*(raw_a[:, 1:3] - truth_a[:, 1:3]).T)
     return TrialResult(travelled, duration, float(np.sqrt(np.mean(fe**2))), float(np.sqrt(np.mean(re_**2))),
                        float(fe[-1]), float(re_[-1]), localiser.matches_accepted, localiser.matches_rejected,
-                       site.robot.collisions)
+                       site.robot.collisions, fused_a, raw_a, truth_a, localiser)

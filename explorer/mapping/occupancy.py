@@ -294,6 +294,13 @@ class OccupancyGrid:
         self.mark_dirty((wy0, wy1, wx0, wx1))
         self.clear_footprint(x, y)
 
+    def assign(self, other: OccupancyGrid) -> None:
+        """Take ``other``'s cells in place (a map rendered again on corrected poses), so that everything
+        holding this grid sees the new map; derived layers in :attr:`cache` start over."""
+        self.log_odds, self._ix0, self._iy0 = other.log_odds, other._ix0, other._iy0
+        self._cache.clear()
+        self.mark_dirty(None)
+
     def clear_footprint(self, x: float, y: float) -> None:
         """Mark the robot's disc at (x, y) certainly free: the robot is standing there."""
         iy, ix = self.world_to_cell(np.array([x, y]))

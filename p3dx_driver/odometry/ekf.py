@@ -160,6 +160,20 @@ class PoseEkf:
                        residual=_yaw_residual)
         self._f.x[2, 0] = (self._f.x[2, 0] + math.pi) % (2.0 * math.pi) - math.pi
 
+    def transform(self, delta: tuple[float, float, float]) -> None:
+        """Move the estimate by a rigid transform of the map frame (a loop closure's correction): the pose
+        is composed with ``delta`` and its covariance rotated with it; the velocities, in the robot's own
+        frame, are unchanged."""
+        dx, dy, dth = delta
+        c, s = math.cos(dth), math.sin(dth)
+        f = self._f
+        x, y, th = f.x[0, 0], f.x[1, 0], f.x[2, 0]
+        f.x[0, 0], f.x[1, 0] = dx + c * x - s * y, dy + s * x + c * y
+        f.x[2, 0] = (th + dth + math.pi) % (2 * math.pi) - math.pi
+        rot = np.eye(5)
+        rot[:2, :2] = [[c, -s], [s, c]]
+        f.P = rot @ f.P @ rot.T
+
     # ------------------------------------------------------------------ results
     @property
     def state(self) -> np.ndarray:

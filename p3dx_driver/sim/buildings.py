@@ -537,3 +537,51 @@ class _Layout:
         self.occ = np.ascontiguousarray(occ[::-1 if flip_y else 1, ::-1 if flip_x else 1])
         self.doors = [(moved(b), vertical != transpose) for b, vertical in self.doors]
         self.partitions = [(moved(b), tuple(moved(e) for e in ends)) for b, ends in self.partitions]
+
+
+def corridor_loop(length_m: float, width_m: float, *, corridor_m: float = 2.0, seed: int = 0) -> tuple[World, list[tuple[float, float]]]:
+    """A ring corridor round a solid core: the loop that a localiser must close, and its centre line.
+
+    ``length_m`` x ``width_m`` is the ring's outer interior; the corridor is ``corridor_m`` wide. Door
+    recesses (0.9-1.5 m wide, 0.3 m deep) are cut into both walls every 3-8 m, as along a real
+    corridor: they give a matcher features along the axis, but a corridor of recesses at similar spacings
+    is also where a matcher can slip by one. Returns the world and the corridor's centre line as
+    waypoints, counter-clockwise from the middle of the south leg (where the robot should start, facing
+    east); one lap is ``2 (length + width) - 4 corridor`` m.
+    """
+    rng = np.random.default_rng(seed)
+    res, frame = 0.05, 1.0
+    w_cells, h_cells = _cells(length_m + 2 * frame, res), _cells(width_m + 2 * frame, res)
+    occ = np.ones((h_cells, w_cells), dtype=bool)
+
+    def box(x0: float, y0: float, x1: float, y1: float, value: bool) -> None:
+        occ[_cells(y0 + frame, res):_cells(y1 + frame, res), _cells(x0 + frame, res):_cells(x1 + frame, res)] = value
+
+    c = corridor_m
+    box(0.0, 0.0, length_m, width_m, False)
+    box(c, c, length_m - c, width_m - c, True)  # the core
+    legs = (((c, 0.0), (length_m - c, 0.0), "y"), ((c, width_m - c), (length_m - c, width_m - c), "y"),
+            ((0.0, c), (0.0, width_m - c), "x"), ((length_m - c, c), (length_m - c, width_m - c), "x"))
+    for (ax, ay), (bx, by), across in legs:
+        span = (bx - ax) if across == "y" else (by - ay)
+        s = rng.uniform(1.0, 4.0)
+        while s < span - 2.0:
+            wd = rng.uniform(0.9, 1.5)
+            for side in (0, 1):
+                if rng.random() < 0.5:
+                    continue
+                if across == "y":  # recess into the outer (side 0) or core (side 1) wall of an east-west leg
+                    x0 = ax + s
+                    y0 = (ay - 0.3 if ay == 0.0 else ay + c) if side == 0 else (ay + c if ay == 0.0 else ay - 0.3)
+                    box(x0, y0, x0 + wd, y0 + 0.3, False)
+                else:
+                    y0 = ay + s
+                    x0 = (ax - 0.3 if ax == 0.0 else ax + c) if side == 0 else (ax + c if ax == 0.0 else ax - 0.3)
+                    box(x0, y0, x0 + 0.3, y0 + wd, False)
+            s += wd + rng.uniform(3.0, 8.0)
+    grid = np.where(occ, OCCUPIED, FREE).astype(np.int8)
+    world = World.from_map(OccupancyMap(grid, res, (-frame, -frame, 0.0)))
+    h = 0.5 * c
+    x_mid = 0.5 * length_m
+    route = [(x_mid, h), (length_m - h, h), (length_m - h, width_m - h), (h, width_m - h), (h, h), (x_mid, h)]
+    return world, route
