@@ -66,6 +66,8 @@ class LocaliserParams:
     agree_correction_m: float = 0.05
     #: The localiser has lost track when it drove this far (m) without one accepted match.
     lost_after_m: float = 3.0
+    #: Returns are matched only this far inside the mapper's ``max_range`` (m): see :meth:`Localiser.match_scan`.
+    match_range_margin_m: float = 1.0
     #: Keyframes, loop closure and the map re-rendered after one (None: off).
     closure: ClosureParams | None = ClosureParams()
     match: MatchParams = MatchParams()
@@ -219,7 +221,12 @@ class Localiser:
             if self._field is None:
                 self._rebuild_field(scan.stamp)
             assert self._field is not None
-            pts = scan_points(scan.angles, scan.ranges, scan.range_min, scan.range_max)
+            # Only returns well inside what the map is drawn from: a return beyond the mapper's range lies
+            # past the end of every wall mapped so far, and the field pulls it back to that end. Along a
+            # corridor those pulls all point back the way the robot came (measured: 0.4 m slid over 17 m
+            # with perfect odometry, matched to 12 m against a map drawn to 10 m).
+            reach = min(scan.range_max, self.grid.params.max_range - self.params.match_range_margin_m)
+            pts = scan_points(scan.angles, scan.ranges, scan.range_min, reach)
             result = match(self._field, pts, self.laser_mount, at, self.params.match)
             self.last_match = result
             if result.accepted:

@@ -46,8 +46,12 @@ class MatchParams:
     max_correction_rad: float = 0.3
     #: An eigenvalue of the information matrix (yaw scaled by the scan's extent) below this fraction of the
     #: largest marks a direction the scan does not constrain: with one such direction (a corridor) the
-    #: match corrects only across it, with two or more it is rejected.
-    min_eigen_ratio: float = 0.02
+    #: match corrects only across it, with two or more it is rejected. Measured: a featureless corridor
+    #: reads 0.08 (a scan-built wall is never quite straight, and its cell steps look like features),
+    #: rising to 0.15-0.2 where a far end wall is all that fixes the axis, and the matcher held the pose
+    #: to that, the map creeping with it: 0.9 m off along a 50 m drive at 0.02, 0.6 m at 0.15, 0.1 m at
+    #: 0.2. Along hospital_section and autolab runs 1 % of scans read under 0.25-0.30, none under 0.2.
+    min_eigen_ratio: float = 0.2
     #: Standard deviation reported along an unconstrained direction (m): large enough that the EKF takes
     #: no information from it (a smaller one, repeated at 10 Hz, would make it overconfident there).
     unconstrained_std_m: float = 100.0
