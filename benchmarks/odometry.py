@@ -5,8 +5,11 @@ by -0.5 % / +1 % with 1 % slip, and a gyro with 0.5 deg/s bias (``--ideal``: non
 of the fused and of the raw wheel-odometry pose against the emulator's truth is evo's APE and RPE
 (:mod:`explorer.trajectory_error`), the computation the run report uses.
 
-Prints one JSON object; keys carry their units. Run: ``python benchmarks/odometry.py [--ideal]``
-(about a minute on two cores).
+A long run goes twice round a 152 m ring corridor (304 m), with loop closure and without: the APE
+where the loop began, on the second pass, is what a closure fixes.
+
+Prints one JSON object; keys carry their units. Run: ``python benchmarks/odometry.py [--ideal]
+[--no-loop]`` (about a minute without the loop, 10 with it, on two cores).
 """
 
 from __future__ import annotations
@@ -18,65 +21,27 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Any
-from unittest import mock
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import ndimage
 
-from explorer import odometry_trial
-from explorer.localisation import Localiser
+from explorer.localisation import LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
-from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, run_trial
-from explorer.report import truth_in_map
+from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, TrialResult, run_trial
 from explorer.trajectory_error import TrajectoryError, trajectory_error
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.ekf import PoseEkf
-from p3dx_driver.odometry.scan_match import DistanceField, MatchResult, match, scan_points
+from p3dx_driver.odometry.scan_match import DistanceField, match, scan_points
+from p3dx_driver.sim.buildings import corridor_loop
 from p3dx_driver.sim.world import World, generate_world
 
 RUNS = ((11, 60.0), (12, 80.0), (13, 100.0))  # (world seed, distance m)
 #: A real scanner's range noise (m, 1 sigma) and fraction of beams that return nothing.
 REALISTIC_RANGE_NOISE_M = 0.015
 REALISTIC_DROPOUT = 0.01
-
-
-@dataclass
-class Tracks:
-    """What :func:`run_trial` estimated (rows ``t, x, y, yaw`` at each scan, map frame) and the emulator
-    it drove; ``run_trial`` itself returns only its own summary errors, not the trajectories evo needs."""
-
-    fused: list[tuple[float, ...]] = field(default_factory=list)
-    raw: list[tuple[float, ...]] = field(default_factory=list)
-    site: Site | None = None
-
-
-@contextmanager
-def recording() -> Iterator[Tracks]:
-    """Record the next :func:`run_trial`: its localiser's fused and raw pose after every scan, and its
-    emulator (whose truth samples carry the SIP stamps the poses are stamped with)."""
-    tracks = Tracks()
-
-    class RecordingLocaliser(Localiser):
-        def on_scan(self, scan: Scan) -> MatchResult | None:
-            result = super().on_scan(scan)
-            tracks.fused.append((scan.stamp, *self.pose))
-            tracks.raw.append((scan.stamp, *self.odom_pose))
-            return result
-
-    class RecordingSite(Site):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            tracks.site = self
-
-    with mock.patch.object(odometry_trial, "Localiser", RecordingLocaliser), \
-            mock.patch.object(odometry_trial, "Site", RecordingSite):
-        yield tracks
 
 
 #: (key suffix, :class:`TrajectoryError` field, decimals) of each figure a run reports.
@@ -93,23 +58,50 @@ def error_figures(prefix: str, err: TrajectoryError | None) -> dict[str, float |
     return out
 
 
+def _judged(r: TrialResult) -> dict:
+    """evo's figures for the fused and the raw pose of one trial (both against the truth, start frame)."""
+    fused = trajectory_error(r.fused, r.truth)
+    c = r.localiser.closer
+    return {"distance_m": round(r.distance_m, 1),
+            "evo_distance_m": None if fused is None else round(fused.distance_m, 1),
+            **error_figures("fused", fused), **error_figures("raw", trajectory_error(r.raw, r.truth)),
+            "matches_rejected": r.matches_rejected, "closures_applied": r.localiser.closures_applied,
+            "closures_rejected": r.localiser.closures_rejected,
+            "closure_attempt_ms_max": round(1e3 * max(c.attempt_s), 1) if c is not None and c.attempt_s else None,
+            "closure_attempt_ms_median": round(1e3 * statistics.median(c.attempt_s), 1) if c is not None and c.attempt_s else None,
+            "render_step_ms_max": round(1e3 * max(c.render_step_s), 1) if c is not None and c.render_step_s else None}
+
+
+def _errors(ideal: bool) -> dict:
+    return {"odometry_error": OdometryError() if ideal else REALISTIC_ODOMETRY_ERROR,
+            "gyro": None if ideal else REALISTIC_GYRO, "range_noise_m": 0.0 if ideal else REALISTIC_RANGE_NOISE_M,
+            "dropout": 0.0 if ideal else REALISTIC_DROPOUT}
+
+
 def trial(seed: int, distance_m: float, ideal: bool) -> dict:
     """One route through world ``seed``, judged by evo against the truth in the map frame (the start)."""
     world = generate_world(seed, size_m=(16.0, 12.0))
-    start = start_in(world)
-    with recording() as tracks:
-        r = run_trial(world, start, distance_m, seed=seed,
-                      odometry_error=OdometryError() if ideal else REALISTIC_ODOMETRY_ERROR,
-                      gyro=None if ideal else REALISTIC_GYRO,
-                      range_noise_m=0.0 if ideal else REALISTIC_RANGE_NOISE_M,
-                      dropout=0.0 if ideal else REALISTIC_DROPOUT)
-    assert tracks.site is not None
-    truth = truth_in_map(tracks.site.robot.ground_truth, start)
-    fused = trajectory_error(np.array(tracks.fused), truth)
-    return {"world_seed": seed, "distance_m": round(r.distance_m, 1),
-            "evo_distance_m": None if fused is None else round(fused.distance_m, 1),
-            **error_figures("fused", fused), **error_figures("raw", trajectory_error(np.array(tracks.raw), truth)),
-            "matches_rejected": r.matches_rejected}
+    return {"world_seed": seed, **_judged(run_trial(world, start_in(world), distance_m, seed=seed, **_errors(ideal)))}
+
+
+#: The long run: a 46 m x 34 m ring corridor, one lap 152 m, driven twice (304 m).
+LOOP = (46.0, 34.0, 2)
+
+
+def loop_trial(ideal: bool, closure: bool) -> dict:
+    """Twice round :data:`LOOP`, with and without loop closure; the APE where the loop began, on the
+    second pass, as well as over the run."""
+    length, width, laps = LOOP
+    world, route = corridor_loop(length, width, seed=5)
+    lap_m = 2 * (length + width) - 8.0
+    r = run_trial(world, (*route[0], 0.0), laps * lap_m + 5.0, seed=5, route=[route[0]] + route[1:] * laps,
+                  localiser_params=LocaliserParams() if closure else LocaliserParams(closure=None), **_errors(ideal))
+    error = np.hypot(*(r.fused[:, 1:3] - r.truth[:, 1:3]).T)
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(r.truth[:, 1:3], axis=0).T))])
+    again = (np.hypot(*r.truth[:, 1:3].T) < 0.5) & (travelled > 0.8 * lap_m)
+    return {"loop_m": f"{length:.0f} x {width:.0f}", "laps": laps, "closure": closure, **_judged(r),
+            "ape_at_loop_start_second_pass_m": round(float(error[again].max()), 3) if again.any() else None,
+            "ape_final_m_sip": round(float(error[-1]), 3)}
 
 
 def start_in(world: World) -> tuple[float, float, float]:
@@ -167,8 +159,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ideal", action="store_true",
                         help="an ideal emulator: no scanner noise or dropouts, exact wheels, no gyro")
-    ideal = parser.parse_args(argv).ideal
+    parser.add_argument("--no-loop", action="store_true", help="leave out the 304 m loop (about 10 minutes)")
+    args = parser.parse_args(argv)
+    ideal = args.ideal
     trials = [trial(seed, distance, ideal) for seed, distance in RUNS]
+    loops = [] if args.no_loop else [loop_trial(ideal, closure) for closure in (True, False)]
     ekf_us = ekf_update_us()
     match_ms, field_ms = scan_match_ms(generate_world(11, size_m=(16.0, 12.0)))
     err = OdometryError() if ideal else REALISTIC_ODOMETRY_ERROR
@@ -180,6 +175,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                     "dropout": 0.0 if ideal else REALISTIC_DROPOUT},
         "trajectory_error": "evo APE (translation, no alignment) and RPE (translation, 1 m of true path)",
         "runs": trials,
+        "loop_runs": loops,
         "fused_ape_rmse_pct_of_distance_max": _max(trials, "fused_ape_rmse_pct_of_distance"),
         "raw_ape_rmse_pct_of_distance_max": _max(trials, "raw_ape_rmse_pct_of_distance"),
         "fused_rpe_rmse_m_per_1m_max": _max(trials, "fused_rpe_rmse_m_per_1m"),

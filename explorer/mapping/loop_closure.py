@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from explorer.mapping.occupancy import MapperParams, OccupancyGrid
-from explorer.mapping.pose_graph import Edge, load_solver, optimise, relative, residuals
+from explorer.mapping.pose_graph import Edge, optimise, relative, residuals
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.frames import Pose2, compose, inverse
 from p3dx_driver.odometry.scan_match import DistanceField, MatchParams, match, scan_points
@@ -124,9 +124,6 @@ class LoopCloser:
     render_step_s: list[float] = field(default_factory=list)
     _render: _Render | None = None
     _last_attempt_m: float = -math.inf
-
-    def __post_init__(self) -> None:
-        load_solver()  # the first closure must not pay the solver's load time
 
     def observe(self, scan: Scan, pose: Pose2, travelled_m: float) -> None:
         """A scan as mapped at ``pose``: kept as a keyframe when the robot has moved far enough since the

@@ -10,12 +10,17 @@ The solver is GTSAM's Levenberg-Marquardt on ``BetweenFactorPose2`` factors (Del
 constraints), on this project's 2-core machine: 12 ms, against 115-150 ms for scipy's sparse
 ``least_squares`` with an analytic Jacobian, over the 50 ms a closure may take. The first pose is held
 fixed: the map frame is the start.
+
+GTSAM is imported with this module, not on first use: loading it holds the interpreter lock for a few
+tenths of a second, which mid-start-up (after the robot is connected) starved the emulator's SIP
+thread past the driver's 1 s lost-link limit in 3 of 4 realtime dry runs.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 
@@ -51,14 +56,6 @@ def residuals(poses: np.ndarray, edges: list[Edge]) -> np.ndarray:
     return r * w
 
 
-def load_solver():  # type: ignore[no-untyped-def]
-    """GTSAM, imported on first use: it takes 0.3 s to load, which a command that never closes a loop
-    (``--help``, a replay) should not pay, and which a loop closer pays when it is made, not mid-mission."""
-    import gtsam
-
-    return gtsam
-
-
 def optimise(poses: np.ndarray, edges: list[Edge]) -> np.ndarray:
     """The poses (N, 3) that best satisfy ``edges``, starting from ``poses``, pose 0 held fixed.
 
@@ -67,7 +64,6 @@ def optimise(poses: np.ndarray, edges: list[Edge]) -> np.ndarray:
     off, against 0.11 m without it). Wrong closures are kept out before they get here
     (:mod:`explorer.mapping.loop_closure`).
     """
-    gtsam = load_solver()
     poses = np.asarray(poses, dtype=float)
     if len(poses) < 2 or not edges:
         return poses.copy()
