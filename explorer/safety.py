@@ -38,10 +38,12 @@ precedence (the first that fires decides; every override is reported with its re
    come within the clearance band of a return, the turn is slowed to the rate that can still stop within
    the free angle (down to ``min_turn_rad_s``: a turn toward a corner a few degrees away is progress, and
    refusing it outright left the robot trading a small turn for the opposite one, cycle after cycle),
-   else refused: the opposite direction if that one is
-   free (a latched turn, the front-obstacle direction or a manoeuvre's, is flipped with it), else a
-   ``creep_m_s`` straight move, forward if the envelope lets it go at that speed, else backward on the
-   mirrored scan, else zero. The command as finally sent (after the ramps and the envelope) is swept once
+   else refused: a ``creep_m_s`` straight move, forward if the envelope lets it go at that speed, else
+   backward on the mirrored scan (the room the turn needs); else the opposite turn if that one is free (a
+   latched turn, the front-obstacle direction or a manoeuvre's, is flipped with it); else a small move
+   that frees the body, else zero. Creeping comes before the opposite turn because the policy asks for
+   its turn again as soon as the opposite one frees it: at a hospital_section start the two took turns
+   for 600 s. The command as finally sent (after the ramps and the envelope) is swept once
    more and its rotation cut to zero if it is still blocked: the robot may still be spinning the old way.
 8. **Limits**: speed caps and per-cycle acceleration limits (applied to every output, overridden or not).
    Slowing down is never ramped here: the firmware's own deceleration does that, and a ramp in the host
@@ -474,9 +476,9 @@ class SafetySupervisor:
     def _guard_turn(self, command: tuple[float, float], state: RobotState, sweep: _Sweep, *,
                     front_blocked: bool = False) -> tuple[tuple[float, float], bool]:
         """``command``, or what replaces it when it is a turn in place that would bring the body within
-        the clearance band of a return (and True then): the opposite turn, else a straight creep (forward
-        if the envelope lets it go at ``creep_m_s``, else backward; the direction latched while it lasts),
-        else zero.
+        the clearance band of a return (and True then): the same turn slowed to what stops in the free
+        angle, else a straight creep (forward if the envelope lets it go at ``creep_m_s``, else backward;
+        the direction latched while it lasts), else the opposite turn, else :meth:`_unwedge`.
 
         When the turn was itself the answer to a blocked front (``front_blocked``: a front obstacle or a
         contact), the creep goes backward first: creeping on toward what the front rule stopped for, in a
@@ -490,8 +492,6 @@ class SafetySupervisor:
         slow = self._stoppable_turn_rate(sweep, w)
         if slow >= p.min_turn_rad_s:
             return (0.0, math.copysign(min(slow, abs(w)), w)), True
-        if not self._turn_blocked(sweep, -w, state):
-            return (0.0, -w), True
         order = ([self._creep_sign] if self._creep_sign else []) + ([-1.0, 1.0] if front_blocked else [1.0, -1.0])
         for sign in order:
             free = self._free(sweep, p.creep_m_s, 0.0, reverse=sign < 0)
@@ -499,6 +499,8 @@ class SafetySupervisor:
                 self._creep_sign = sign
                 return (sign * p.creep_m_s, 0.0), True
         self._creep_sign = 0.0
+        if not self._turn_blocked(sweep, -w, state):
+            return (0.0, -w), True
         return self._unwedge(sweep), True
 
     def _unwedge(self, sweep: _Sweep) -> tuple[float, float]:

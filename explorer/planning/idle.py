@@ -42,6 +42,7 @@ class IdleParams:
     :ivar free_value: value of a known free cell. 1.
     :ivar obstacle_value: value of an occupied cell. 5.
     :ivar information_cap: upper bound on exp(I). 50 (``min(50, exp(...))`` in IDLE.py).
+    :ivar map_term: include exp(I) (off: the score without the map, a baseline).
     """
 
     l1: float = 5.0
@@ -51,6 +52,9 @@ class IdleParams:
     free_value: float = 1.0
     obstacle_value: float = 5.0
     information_cap: float = 50.0
+    #: Whether the score has the map-information term exp(I): off, it is GDAE's released heuristic
+    #: (distance term and distance to goal only), a campaign baseline.
+    map_term: bool = True
 
     def __post_init__(self) -> None:
         if not (self.l1 > 0 and self.l2 > 0):
@@ -127,6 +131,8 @@ def idle_scores(candidates: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarra
     c = np.asarray(candidates, dtype=np.float64).reshape(-1, 2)
     d_robot = np.hypot(c[:, 0] - robot_xy[0], c[:, 1] - robot_xy[1])
     d_goal = np.hypot(c[:, 0] - goal_xy[0], c[:, 1] - goal_xy[1])
+    if not p.map_term:
+        return distance_term(d_robot, p) + d_goal
     info = np.minimum(np.exp(map_information(grid, c, p)), p.information_cap)
     return distance_term(d_robot, p) + d_goal + info
 

@@ -39,7 +39,7 @@ Unreachable only when it is true. A plan that fails on a map still being built p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -55,7 +55,7 @@ from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.scan import Scan
 
 Pose2D = tuple[float, float, float]
-STRATEGIES = ("idle", "nf")
+STRATEGIES = ("idle", "nf", "idle_nomap")
 
 
 class Outcome(str, Enum):
@@ -93,7 +93,8 @@ class Decision:
 class StepParams:
     """Algorithm 1 settings.
 
-    :ivar strategy: ``"idle"`` (GDAE) or ``"nf"`` (nearest frontier baseline).
+    :ivar strategy: ``"idle"`` (GDAE), ``"nf"`` (nearest frontier baseline) or ``"idle_nomap"`` (IDLE
+        without its map-information term: the baseline of GDAE's released heuristic).
     :ivar laser_mount: the laser's pose (x, y, yaw) in the robot frame.
     :ivar goal_tolerance: the mission ends this close to the goal (m). 1.5 m (G/env).
     :ivar direct_range: a target this close and in line of sight is driven to directly; farther ones go
@@ -161,7 +162,7 @@ def observe(scan: Scan, pose: Pose2D, grid: OccupancyGrid, memory: NodeMemory, g
     reselect |= memory.delete_near_hits(_hits(scan, laser_pose), robot)
     reselect |= memory.visit_near(robot)
     memory.leave_trail(robot)
-    if p.strategy == "idle":
+    if p.strategy in ("idle", "idle_nomap"):
         memory.add(extract_pois(scan, laser_pose, p.poi))
     if memory.target_reached(robot):
         memory.finish_target()
@@ -243,7 +244,7 @@ def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy:
     if snap_to_free(costmap, robot, p.planner.snap_radius) is None:
         # Every plan would fail for the robot's own sake: that says nothing about the targets.
         return Decision(Outcome.SEARCHING, target=None, reason="robot off the planning grid")
-    if p.strategy == "idle":
+    if p.strategy in ("idle", "idle_nomap"):
         return _select_idle(grid, costmap, memory, robot, goal_xy, aim, p, signature)
     return _select_frontier(costmap, memory, robot, goal_xy, aim, p, signature)
 
@@ -255,7 +256,8 @@ def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robo
         if len(nodes) == 0 and memory.goal_suspended:
             return _idle_fallback(costmap, memory, robot, goal_xy, p, signature)
         cands = nodes if memory.goal_suspended else np.concatenate([nodes, goal_xy[None]])
-        i = int(np.argmin(idle_scores(cands, robot, goal_xy, grid, p.idle)))
+        scoring = p.idle if p.strategy == "idle" else replace(p.idle, map_term=False)
+        i = int(np.argmin(idle_scores(cands, robot, goal_xy, grid, scoring)))
         is_goal = not memory.goal_suspended and i == len(cands) - 1
         target = cands[i].copy()
         route = _route(costmap, robot, aim if is_goal and aim is not None else target, p)

@@ -350,39 +350,41 @@ def test_turning_in_place_with_a_rear_corner_near_a_wall_is_refused() -> None:
 
 def test_a_turn_in_place_already_spinning_into_a_wall_is_cut() -> None:
     """Whatever the ramp lets out: the robot spins at -1 rad/s (SIP) toward a wall stub by its rear-left
-    corner; the turn as sent is swept at that rate and replaced by the free way (the firmware's own
+    corner; the turn as sent is swept at that rate and never sent on the blocked way (the firmware's own
     deceleration brakes the spin first)."""
     stub = [((-0.30, P3DX.half_width + 0.05), (-0.20, P3DX.half_width + 0.05))]
     s = SafetySupervisor(SafetyParams(**GDAE))  # default ramps: the command cannot reverse at once
     s.filter(0.0, (0.0, -1.0), _state(), corridor_scan(3.0), (0, 0, 0))  # open: the turn ramps up
     cmd, ev = s.filter(0.1, (0.0, -1.0), _state(w=-1.0), segment_scan(stub), (0, 0, 0))
-    assert ev.rule == "turn_blocked" and cmd[0] == 0.0 and cmd[1] > 0.0
+    assert ev.rule == "turn_blocked" and cmd[1] >= 0.0
     cmd, ev = s.filter(0.2, (0.0, -1.0), _state(w=0.0), segment_scan(stub), (0, 0, 0))
-    assert ev.rule == "turn_blocked" and cmd[1] > 0.0  # still the free way
+    assert ev.rule == "turn_blocked" and cmd[1] >= 0.0 and cmd != (0.0, 0.0)  # it makes way, not the blocked turn
 
 
-def test_the_opposite_turn_is_taken_when_it_is_free() -> None:
+def test_a_blocked_turn_makes_room_by_creeping_first() -> None:
     """A wall stub 0.05 m left of the body's rear half: turning right (clockwise) swings the rear-left
-    corner into it, turning left swings it away."""
+    corner into it, turning left swings it away. Asked for the right turn, the supervisor creeps ahead
+    (the room a turn needs), rather than turning the other way: the policy would ask for the right turn
+    again as soon as the left one freed it, and the two took turns for minutes (measured: a
+    hospital_section start). Asked for the left turn, it lets it through."""
     p = SafetyParams(**FAST)
     stub = [((-0.30, P3DX.half_width + 0.05), (-0.20, P3DX.half_width + 0.05))]
     scan = segment_scan(stub)
     cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, -0.8), _state(), scan, (0, 0, 0))
-    assert ev.rule == "turn_blocked" and cmd == (0.0, 0.8)
+    assert ev.rule == "turn_blocked" and cmd == (p.creep_m_s, 0.0)
     cmd, ev = SafetySupervisor(p).filter(0.0, (0.0, 0.8), _state(), scan, (0, 0, 0))
     assert ev is None and cmd == (0.0, 0.8)
-    # The supervisor's own stop-and-turn is swept too, and its latched direction flips with it.
+    # The supervisor's own stop-and-turn is swept too: with a wall ahead its turn to the right is
+    # replaced by a creep back, never the blocked turn.
     s = SafetySupervisor(p)
     scan = segment_scan(stub + [((0.5, -3.0), (0.5, 3.0))])  # and a wall ahead
     cmd, ev = s.filter(0.0, (0.5, -0.5), _state(), scan, (0, 0, 0))  # front_obstacle would turn right
-    assert ev.rule == "turn_blocked" and cmd == (0.0, p.turn_speed)
-    cmd, ev = s.filter(0.1, (0.5, -0.5), _state(), scan, (0, 0, 0))
-    assert ev.rule == "front_obstacle" and cmd == (0.0, p.turn_speed)
+    assert ev.rule == "turn_blocked" and cmd == (-p.creep_m_s, 0.0)
 
 
-def test_the_contact_turn_is_swept_and_flipped() -> None:
+def test_the_contact_turn_is_swept() -> None:
     """After a front bump the supervisor backs off and turns toward the open side; a stub by the rear
-    corner on that side flips the turn, for the rest of the manoeuvre."""
+    corner on that side blocks that turn, and what is sent instead never turns into it."""
     p = SafetyParams(**FAST)
     stub = [((-0.30, -P3DX.half_width - 0.05), (-0.20, -P3DX.half_width - 0.05))]  # right-rear
     scan = segment_scan(stub)
@@ -390,9 +392,7 @@ def test_the_contact_turn_is_swept_and_flipped() -> None:
     cmd, ev = s.filter(0.0, (0.5, 0.0), _state(front_bumpers=1), scan, (0, 0, 0))
     assert ev.rule == "contact" and cmd[0] < 0
     cmd, ev = s.filter(1.05, (0.5, 0.0), _state(), scan, (0, 0, 0))
-    assert ev.rule == "turn_blocked" and cmd == (0.0, -p.turn_speed)  # left (the open side) would hit the stub
-    cmd, ev = s.filter(1.5, (0.5, 0.0), _state(), scan, (0, 0, 0))
-    assert ev.rule == "contact_turn" and cmd == (0.0, -p.turn_speed)
+    assert ev.rule == "turn_blocked" and cmd[1] <= 0.0 and cmd != (0.0, 0.0)  # left would hit the stub
 
 
 def test_a_blind_spot_is_not_avoided() -> None:
