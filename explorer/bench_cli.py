@@ -22,6 +22,7 @@ app = typer.Typer(add_completion=False, help=__doc__.splitlines()[0] if __doc__ 
 
 @app.command()
 def bench(worlds: list[str] = typer.Option(["dev"], "--worlds", help="'dev' (the bundled maps), 'gen' or 'gen:N' (procedural buildings), or a worlds directory (worlds.json + NAME.tasks.json); repeat for several."),
+          only: list[str] = typer.Option([], "--only", help="Only the worlds of this name; repeat for several."),
           strategy: list[str] = typer.Option(["idle", "nf"], "--strategy", help="idle, nf or idle_nomap (GDAE's released heuristic); repeat for several."),
           seeds: int = typer.Option(1, min=1, help="Seeds per task (the realistic emulator's noise streams)."),
           realistic: str = typer.Option("off", help="Emulator imperfections: off, on or both."),
@@ -40,8 +41,10 @@ def bench(worlds: list[str] = typer.Option(["dev"], "--worlds", help="'dev' (the
         found, problems = discover(worlds)
         for line in problems:
             typer.echo(f"p3dx-bench: {line}", err=True)
+        if only:
+            found = [w for w in found if w.name in only]
         if not found:
-            raise CampaignError("no readable world in " + ", ".join(worlds))
+            raise CampaignError("no readable world in " + ", ".join(worlds) + (f" named {', '.join(only)}" if only else ""))
         specs = plan(found, strategy, range(seeds), noise, max_tasks, time_limit)
         t0 = time.perf_counter()
 
