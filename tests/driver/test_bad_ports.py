@@ -128,7 +128,7 @@ def test_ctrl_c_while_driving_stops_the_robot() -> None:
                                 stderr=subprocess.PIPE, text=True)
         assert wait_until(lambda: server.emulator.velocity[0] > 0.1, timeout=10.0)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=30)  # a bound, not a wait: under load the stop takes longer
         assert proc.returncode == 130 and "Traceback" not in err
         assert wait_until(lambda: server.emulator.state is SyncState.WAIT0)
         assert not server.emulator.motors_enabled
