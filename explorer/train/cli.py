@@ -33,6 +33,16 @@ def _default_map_dir() -> Path | None:
     return BUNDLED_WORLDS if any(BUNDLED_WORLDS.glob("*.yaml")) else None
 
 
+def _portable(path: Path) -> str:
+    """``path`` as the card records it: relative to the installed package root when it lies inside it
+    (the bundled worlds), so a card names no machine's absolute path."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        return str(path.resolve().relative_to(root))
+    except ValueError:
+        return str(path)
+
+
 def evaluate_onnx(
     model: Path, episodes: int, seed: int, map_dir: Path | None, n_procedural: int = EVAL_PROCEDURAL_WORLDS, n_envs: int = 128
 ) -> dict[str, object]:
@@ -55,7 +65,7 @@ def evaluate_onnx(
         worlds=atlas.names,
         seed=seed,
         procedural_seed_base=EVAL_SEED_BASE,
-        map_dir=str(map_dir) if map_dir else None,
+        map_dir=_portable(map_dir) if map_dir else None,
         wall_s=round(time.monotonic() - t0, 1),
     )
     return out

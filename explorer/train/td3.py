@@ -1,7 +1,7 @@
 """TD3 (Fujimoto, van Hoof & Meger 2018) for the local policy, in the read-top-to-bottom shape of CleanRL's
 ``td3_continuous_action.py`` but importable and unit-testable.
 
-Differences from CleanRL that matter here (see ``shared/reference/style-anchors.md``):
+Differences from CleanRL that matter here:
 
 * the action space is asymmetric, v in [0, v_max] and w in [-w_max, w_max]; target policy smoothing and
   exploration clamp **each dimension to its own bounds** (:func:`smoothed_target_action`), and noise scales

@@ -1,5 +1,5 @@
 """Building tasks: optimal lengths from our planner on the true map, collision-free paths, endpoints with
-room to turn and away from people, the blocked quota, and world sets on disk in the shared/worlds layout."""
+room to turn and away from people, the blocked quota, and world sets on disk in the bundled worlds' layout."""
 
 from __future__ import annotations
 

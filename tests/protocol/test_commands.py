@@ -1,7 +1,7 @@
 """Argument encodings, command builders and the robot-side command decoder.
 
-Worked examples: /work/shared/reference/arcos-protocol-facts.md §2 (arguments), §4 (VEL2 trap),
-§11 (driver sequence and "Other ready-made packets").
+Worked examples: firmware_protocol.md (argument encodings, the VEL2 trap, the driver's start-up
+sequence and its ready-made packets), checked against ARIA's ``ArRobotPacket`` and ``ArCommands``.
 """
 
 from __future__ import annotations

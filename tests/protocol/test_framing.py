@@ -1,6 +1,6 @@
 """Framing, checksum and the stream decoder (p3dx_driver.protocol.framing).
 
-Worked examples are the ones in /work/shared/reference/arcos-protocol-facts.md §2 and §11.
+Worked examples are the ones in firmware_protocol.md §2 (framing, checksum, checked pairs).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Standard SIP, SYNC2 identity, ENCODERpac and the 15-bit position unwrapper.
 
-Worked examples: /work/shared/reference/arcos-protocol-facts.md §3.1/§11 (SYNC2 reply), §5 and §11
-(example SIP), §6 (ENCODERpac), §8 (position wrap).
+Worked examples: firmware_protocol.md (the SYNC2 reply, the worked example SIP, ENCODERpac and the
+15-bit position wrap), after ARIA's ``ArRobot`` and AMRISim's SIP generation.
 """
 
 from __future__ import annotations

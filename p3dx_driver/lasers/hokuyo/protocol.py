@@ -3,7 +3,8 @@
 SCIP is line-based ASCII: a command line, then a reply of echo, status+checksum, optional data lines each
 ending in a checksum character, and an empty line. The driver encodes commands and decodes replies; an
 emulated scanner decodes commands and encodes replies with the same helpers, so both agree by
-construction. Facts: ``shared/reference/laser-protocol-facts.md`` section 2 (worked example 2.6).
+construction. Facts: Hokuyo, *Communication Protocol Specification For SCIP2.0 Standard* and the URG
+library (``urg_library``) sources.
 
 Steps count counter-clockwise from the scanner's back (REP-103 angle = (step - AFRT) * 2 pi / ARES).
 Values below DMIN are error codes, never distances: they become ``+inf``.

@@ -3,7 +3,8 @@
 The host side (driver) encodes requests and decodes the response stream; the device side (emulator)
 decodes requests and encodes responses with the same tables, so the two cannot drift apart. Wire units
 live here only, named in the fields (``angle_q6`` = degrees x 64, ``distance_q2`` = mm x 4); the one
-conversion to SI is :func:`to_scan`. Facts: ``shared/reference/laser-protocol-facts.md`` section 4.
+conversion to SI is :func:`to_scan`. Facts: Slamtec, *RPLIDAR Interface Protocol and Application Notes*
+(LR001) and the Slamtec ``rplidar_sdk`` sources.
 
 Raw RPLIDAR angles run clockwise from the sensor's 0 mark; a :class:`Scan` is REP-103, counter-clockwise,
 so its angle is the negated raw angle. A distance of 0 means no return and becomes ``+inf``.
