@@ -29,6 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from explorer.building_tasks import generalisation_names, generalisation_world
+from explorer.campaign_summary import summarise
 from explorer.lockstep_run import run_task
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.sim.world import World
@@ -60,25 +61,6 @@ def _policy() -> OnnxPolicy:
     if _POLICY is None:
         _POLICY = OnnxPolicy()
     return _POLICY
-
-
-def summarise(rs: list[dict]) -> dict:
-    """Success, SPL, collisions, honesty counts and cycle figures over a list of runs."""
-    cycles = [r["cycle_p99_ms"] for r in rs if r["cycle_p99_ms"] is not None]
-    return {
-        "runs": len(rs),
-        "reached": int(sum(r["reached"] for r in rs)),
-        "success_rate": round(float(np.mean([r["reached"] for r in rs])), 3),
-        "spl_mean": round(float(np.mean([r["spl"] for r in rs])), 3),
-        "collisions_total": int(sum(r["collisions"] for r in rs)),
-        "false_reached": int(sum(r["false_reached"] for r in rs)),
-        "unreachable_with_frontier_left": int(sum(bool(r["unreachable_with_frontier_left"]) for r in rs)),
-        "cycle_median_ms_median": round(float(np.median([r["cycle_median_ms"] for r in rs if r["cycle_median_ms"]])), 3),
-        "cycle_p99_ms_worst": round(float(max(cycles)), 3) if cycles else None,
-        "cycle_total_p99_ms_worst": round(float(max(r["cycle_total_p99_ms"] or 0.0 for r in rs)), 3),
-        "realtime_factor_median": round(float(np.median([r["robot_time_s"] / r["wall_s"] for r in rs if r["wall_s"] > 0])), 1),
-        "first_motion_s_max": max((r["first_motion_s"] or 0.0) for r in rs),
-    }
 
 
 def main() -> None:
