@@ -124,11 +124,14 @@ def test_ctrl_c_while_driving_stops_the_robot() -> None:
     server = PtyServer(ArcosEmulator(EmulatorConfig()))
     server.start()
     try:
+        # Ctrl-C reaches the CLI as it would from a terminal, even when the tests themselves run as a
+        # background job (whose children inherit SIGINT ignored: a CI runner's `cmd &`).
         proc = subprocess.Popen([*ROBOT_CLI, "drive", "--port", server.port, "--vel", "0.3", "--seconds", "30"],
-                                stderr=subprocess.PIPE, text=True)
+                                stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         assert wait_until(lambda: server.emulator.velocity[0] > 0.1, timeout=10.0)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)  # a bound, not a wait: under load the stop takes longer
+        _, err = proc.communicate(timeout=30)  # a bound, not a wait
         assert proc.returncode == 130 and "Traceback" not in err
         assert wait_until(lambda: server.emulator.state is SyncState.WAIT0)
         assert not server.emulator.motors_enabled
