@@ -1,8 +1,8 @@
 """Navigation tasks for a world, in the ``NAME.tasks.json`` format of the bundled dev worlds (``p3dx_driver/sim/worlds``), and world sets on disk.
 
 A task is a start pose and a goal. Its ``optimal_m`` is the length of the path *our* planner
-(:func:`explorer.planning.path.plan`, default :class:`PlannerParams`) finds on the true map with every cell
-known, so a mission's SPL is measured against what this stack's own planner could do with perfect
+(:func:`explorer.planning.path.plan`, default :class:`PlannerParams` but for the single-level, shortest
+search pulled whole, ``coarse_factor=0, pull_horizon_m=inf``) finds on the true map with every cell known, so a mission's SPL is measured against what this stack's own planner could do with perfect
 knowledge; the planner's defaults are read at call time, never copied, so tasks follow the planner when its
 resolution or radius change. Endpoints keep 0.45 m from walls, so the P3-DX fits at any heading (the
 footprint's rear corners are 0.37 m from the turning centre), and 0.5 m from the area a person walks, so a
@@ -103,7 +103,7 @@ def make_tasks(world: World, n: int, seed: int, *, min_length_m: float, max_leng
     window that the planner connects.
     """
     rng = np.random.default_rng(seed)
-    planner = PlannerParams()
+    planner = PlannerParams(coarse_factor=0, pull_horizon_m=math.inf)  # the shortest path, pulled whole
     costmap = build_costmap(true_grid(world), planner)
     pool = endpoints(world, params)
     cells = costmap.to_cell(pool)
@@ -183,7 +183,7 @@ def write_world_set(out_dir: str | Path, worlds: list[tuple[str, World]], tasks_
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    planner = PlannerParams()
+    planner = PlannerParams(coarse_factor=0, pull_horizon_m=math.inf)  # the shortest path, pulled whole
     entries = []
     for name, world in worlds:
         if not _NAME.match(name):

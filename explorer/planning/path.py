@@ -23,6 +23,19 @@ The search is ``pyastar2d`` (C++ A*, 8-connected). Its diagonal steps cost the s
 raw paths may zig-zag; string pulling removes that, and path lengths are measured on the pulled polyline
 in metres.
 
+Why the search is two-level. Unknown cells cost ``unknown_cost`` (2) but the heuristic counts 1 per
+cell, so A* toward a target beyond unknown space floods most of the map, and a target that cannot be
+reached floods all of it: measured in a 100 m x 100 m building, 95 ms a plan on average and the whole
+cycle's p99 at 200 ms, growing with the building. So the search runs first on a block lattice
+(``coarse_factor`` planning cells a side, each costing the cheapest of its cells: 16x fewer cells at 4),
+then on the planning lattice inside a band of blocks around the block path. The block lattice is
+optimistic: every planning path maps to a block path, so *no block path proves no planning path*, and an
+unreachable target costs a block flood, not a full one. A band search that fails (the block route was
+too optimistic: a wall crossing a block diagonally) falls back to the full search, so the planner
+finds a path exactly when the single-level search does; it may be a little longer, as the band keeps
+to the block route (``coarse_factor=0`` gives the single-level, shortest search: the benchmark tasks'
+optimal lengths use it).
+
 The costmap is cached on the grid and updated incrementally: only the cells near the boxes the mapper
 logged since the last build are recomputed (:meth:`OccupancyGrid.changed_box`), with results identical
 to a build from scratch.
@@ -85,6 +98,15 @@ class PlannerParams:
         is true); ``math.inf`` makes unknown space impassable.
     :ivar snap_radius: how far a blocked start or goal is moved to the nearest free planning cell (m).
         Ours: 0.6 m; the robot brushing a wall, or a POI placed at a laser gap next to one, still plans.
+    :ivar coarse_factor: planning cells a side of a block of the first search level (module notes); 0
+        searches the planning lattice alone. Ours: 2. An inflated wall is at least 5 planning cells
+        wide, so blocks of 2 (or 3) always leave a whole row of blocked blocks along a straight wall; at 4
+        walls straddling block borders leak, and 15 of 40 band searches fell back to the full one.
+    :ivar band_blocks: how many blocks either side of the block path the second level may use. Ours: 2.
+    :ivar pull_horizon_m: the path is string-pulled this far along (m) and left as raw cells beyond, which
+        keep the clearance by construction. The robot replans before it drives past its look-ahead, so
+        only the first legs are driven; pulling a 90 m path whole cost 64 ms of the 75 ms a plan took.
+        Ours: 12 m, three look-aheads; ``math.inf`` pulls it all (the benchmark tasks' optimal lengths).
     """
 
     robot_radius: float = 0.26
@@ -95,6 +117,9 @@ class PlannerParams:
     comfort_clearance: float = 0.35
     unknown_cost: float = 2.0
     snap_radius: float = 0.6
+    coarse_factor: int = 2
+    band_blocks: int = 2
+    pull_horizon_m: float = 12.0
 
     def __post_init__(self) -> None:
         if self.robot_radius < 0 or self.plan_resolution <= 0 or self.snap_radius < 0 or self.clearance < 0:
@@ -103,6 +128,8 @@ class PlannerParams:
             raise ConfigError(f"unknown_cost must be >= 1 (or inf), got {self.unknown_cost!r}")
         if self.tight_cost < 0 or self.tight_radius < 0:
             raise ConfigError("tight_cost and tight_radius must be >= 0")
+        if self.coarse_factor < 0 or self.coarse_factor == 1 or self.band_blocks < 0 or not self.pull_horizon_m > 0:
+            raise ConfigError("coarse_factor must be 0 or >= 2, band_blocks >= 0, pull_horizon_m > 0")
         if self.clearance**2 > self.robot_radius**2 - 0.5 * self.plan_resolution**2 + 1e-12:
             raise ConfigError(f"clearance {self.clearance} m is more than a diagonal step between free cells "
                               f"keeps with robot_radius {self.robot_radius} m at {self.plan_resolution} m")
@@ -156,6 +183,15 @@ class Costmap:
     clearance: float
     wall_near: np.ndarray
     wall_deep: np.ndarray
+    #: (factor, :func:`block_min` of ``weights``) for the first search level, or None until needed.
+    blocks: tuple[int, np.ndarray] | None = None
+
+    def block_weights(self, factor: int) -> np.ndarray:
+        """:func:`block_min` of ``weights``, kept up to date by the costmap layer when it was built with
+        this factor, else computed (and kept) on first use."""
+        if self.blocks is None or self.blocks[0] != factor:
+            object.__setattr__(self, "blocks", (factor, block_min(self.weights, factor)))
+        return self.blocks[1]
 
     @cached_property
     def sight_code(self) -> np.ndarray:
@@ -389,7 +425,22 @@ class _CostmapLayer:
         return Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
                        resolution=cm.resolution, origin=cm.origin, unknown_cost=cm.unknown_cost,
                        fine_occupied=fine_occupied, fine_near=fine_near, fine_resolution=cm.fine_resolution,
-                       clearance=cm.clearance, wall_near=wall_near, wall_deep=wall_deep)
+                       clearance=cm.clearance, wall_near=wall_near, wall_deep=wall_deep,
+                       blocks=_update_blocks(cm.blocks, weights, (cy0, cy1, cx0, cx1)))
+
+
+def _update_blocks(blocks: tuple[int, np.ndarray] | None, weights: np.ndarray,
+                   box: tuple[int, int, int, int]) -> tuple[int, np.ndarray] | None:
+    """The block lattice after ``weights`` changed in ``box`` (planning cells): only the blocks over the
+    box are recomputed, so keeping it costs what the change costs, not what the map does."""
+    if blocks is None:
+        return None
+    f, old = blocks
+    y0, y1, x0, x1 = box
+    by0, by1, bx0, bx1 = y0 // f, -(-y1 // f), x0 // f, -(-x1 // f)
+    new = old.copy()
+    new[by0:by1, bx0:bx1] = block_min(weights[by0 * f:by1 * f, bx0 * f:bx1 * f], f)
+    return f, new
 
 
 def build_costmap(grid: OccupancyGrid, params: PlannerParams | None = None, *,
@@ -702,6 +753,58 @@ def ease_corners(costmap: Costmap, points: np.ndarray, comfort: float) -> np.nda
     return pts
 
 
+def _pull(costmap: Costmap, cells: np.ndarray, p: PlannerParams) -> np.ndarray:
+    """The raw cell path (world) string-pulled and eased up to ``pull_horizon_m`` along it, raw after."""
+    if len(cells) > 2 and math.isfinite(p.pull_horizon_m):
+        arc = np.cumsum(np.hypot(*np.diff(cells, axis=0).T))
+        k = int(np.searchsorted(arc, p.pull_horizon_m)) + 1  # cells[:k + 1] span the horizon
+        if k < len(cells) - 1:
+            head = ease_corners(costmap, string_pull(costmap, cells[:k + 1]), p.comfort_clearance)
+            return np.concatenate([head, cells[k + 1:]])
+    return ease_corners(costmap, string_pull(costmap, cells), p.comfort_clearance)
+
+
+def block_min(weights: np.ndarray, factor: int) -> np.ndarray:
+    """float32 (ceil(h/f), ceil(w/f)): the cheapest step cost in each ``factor`` x ``factor`` block (a
+    partial block at the edge over the cells it has): the optimistic lattice of the first search level."""
+    h, w = weights.shape
+    hb, wb = -(-h // factor), -(-w // factor)
+    padded = np.full((hb * factor, wb * factor), np.inf, dtype=np.float32)
+    padded[:h, :w] = weights
+    return padded.reshape(hb, factor, wb, factor).min(axis=(1, 3))
+
+
+def _search(costmap: Costmap, start: tuple[int, int], goal: tuple[int, int], p: PlannerParams) -> np.ndarray | None:
+    """Planning cells (N, 2) of a cheapest path start -> goal, or None when there is none (module notes:
+    a block search, then a band search, then the full search only where the band failed)."""
+    f = p.coarse_factor
+    if f == 0:
+        return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)
+    blocks = costmap.block_weights(f)
+    route = pyastar2d.astar_path(blocks, (start[0] // f, start[1] // f), (goal[0] // f, goal[1] // f),
+                                 allow_diagonal=True)
+    if route is None:
+        return None  # optimistic lattice: no block path, no path
+    b = p.band_blocks
+    lo = np.maximum(route.min(axis=0) - b, 0)
+    hi = np.minimum(route.max(axis=0) + b + 1, blocks.shape)
+    band = np.zeros(tuple(hi - lo), dtype=bool)
+    for dy in range(-b, b + 1):
+        for dx in range(-b, b + 1):
+            iy, ix = route[:, 0] - lo[0] + dy, route[:, 1] - lo[1] + dx
+            ok = (iy >= 0) & (iy < band.shape[0]) & (ix >= 0) & (ix < band.shape[1])
+            band[iy[ok], ix[ok]] = True
+    y0, x0 = lo * f
+    y1, x1 = np.minimum(hi * f, costmap.weights.shape)
+    window = costmap.weights[y0:y1, x0:x1]
+    inside = np.repeat(np.repeat(band, f, axis=0), f, axis=1)[: y1 - y0, : x1 - x0]
+    cells = pyastar2d.astar_path(np.where(inside, window, np.float32(np.inf)), (start[0] - y0, start[1] - x0),
+                                 (goal[0] - y0, goal[1] - x0), allow_diagonal=True)
+    if cells is not None:
+        return cells + np.array([y0, x0], dtype=cells.dtype)
+    return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)
+
+
 def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerParams | None = None) -> Path | None:
     """Shortest path start -> goal (world, m) on ``costmap``, or None when the goal is unreachable.
 
@@ -718,12 +821,11 @@ def plan(costmap: Costmap, start: np.ndarray, goal: np.ndarray, params: PlannerP
     if s[0] == g[0] and s[1] == g[1]:
         cells = s[None, :]
     else:
-        cells = pyastar2d.astar_path(costmap.weights, (int(s[0]), int(s[1])), (int(g[0]), int(g[1])),
-                                     allow_diagonal=True)
+        cells = _search(costmap, (int(s[0]), int(s[1])), (int(g[0]), int(g[1])), p)
         if cells is None:
             return None
     world = costmap.to_world(cells)
-    pulled = ease_corners(costmap, string_pull(costmap, world), p.comfort_clearance)
+    pulled = _pull(costmap, world, p)
     start_xy, goal_xy = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     known_only = costmap.unknown_cost > 1.0
     if is_free(costmap, goal_xy):

@@ -6,7 +6,7 @@ import numpy as np
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import nearest_frontier
-from explorer.planning.path import PlannerParams, build_costmap, plan, segment_clear, segments_clear
+from explorer.planning.path import PlannerParams, block_min, build_costmap, plan, segment_clear, segments_clear
 
 
 def _room_with_door(door: float) -> OccupancyGrid:
@@ -234,6 +234,8 @@ def test_incremental_costmap_equals_a_build_from_scratch():
             continue
         inc = build_costmap(grid)
         _costmaps_equal(inc, build_costmap(grid, incremental=False))
+        # the block lattice is kept in step with the weights, never recomputed whole
+        assert np.array_equal(inc.block_weights(4), block_min(inc.weights, 4))
         if earlier is not None:
             assert earlier.blocked is not inc.blocked  # an earlier snapshot is never modified
         earlier = inc
@@ -246,3 +248,49 @@ def test_clearance_must_fit_a_diagonal_step():
     from p3dx_driver.errors import ConfigError
     with pytest.raises(ConfigError):
         PlannerParams(robot_radius=0.26, clearance=0.26)
+
+
+def _half_known_building() -> OccupancyGrid:
+    """A generated office building's true map with its upper half unknown again: paths through unknown
+    space, doors of 0.65-0.8 m, and pairs that only the unknown half connects."""
+    from explorer.building_tasks import true_grid
+    from p3dx_driver.sim.buildings import training_building
+
+    grid = true_grid(training_building(5))
+    h = grid.log_odds.shape[0]
+    grid.log_odds[h // 2:, :] = 0.0
+    return grid
+
+
+def test_the_two_level_search_finds_a_path_exactly_when_the_single_level_one_does():
+    """Random pairs over a half-known building: the block lattice never loses a path (it is optimistic,
+    and a failed band falls back to the full search), and the band keeps paths near the shortest."""
+    grid = _half_known_building()
+    two = PlannerParams()
+    one = PlannerParams(coarse_factor=0)
+    cm = build_costmap(grid, two)
+    rng = np.random.default_rng(4)
+    free = np.argwhere(~cm.blocked)
+    pairs = cm.to_world(free[rng.choice(len(free), size=(60, 2))])
+    found = 0
+    for a, b in pairs:
+        p2, p1 = plan(cm, a, b, two), plan(build_costmap(grid, one), a, b, one)
+        assert (p2 is None) == (p1 is None), (a, b)
+        if p1 is not None:
+            found += 1
+            assert p2.length <= 1.1 * p1.length + 0.3, (a, b, p2.length, p1.length)
+            assert segments_clear(cm, p2.waypoints[1:-1], p2.waypoints[2:], known_only=False).all()
+    assert found >= 30
+
+
+def test_an_enclosed_target_is_refused_by_the_block_search():
+    """A target walled in: the block lattice has no path, which proves the planning lattice has none."""
+    grid = _room_with_door(0.8)
+    cell = grid.world_to_cell
+    a, b = cell(np.array([7.0, 1.0])), cell(np.array([9.0, 2.5]))
+    grid.log_odds[a[0]:b[0], a[1]:b[1]] = 3.0
+    grid.log_odds[a[0] + 4:b[0] - 4, a[1] + 4:b[1] - 4] = -2.0  # a sealed 1.6 m x 1.1 m box of free space
+    grid.mark_dirty((a[0], b[0], a[1], b[1]))
+    cm = build_costmap(grid)
+    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 1.75])) is None
+    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 4.0])) is not None
