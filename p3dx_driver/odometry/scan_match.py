@@ -8,6 +8,11 @@ bounded while the robot revisits mapped space.
 A match is *rejected* (the EKF then runs on odometry alone) when too few points land near mapped
 obstacles, the residual stays large, the correction is implausibly big, or the geometry constrains
 the pose poorly (a long featureless corridor): a wrong correction is worse than none.
+
+Why numba: the match runs on the control path for every scan, and its Gauss-Newton iterations over 360
+points were some fifteen numpy calls each on small arrays, about 1.5 ms a scan of call overhead. The
+field sampling and the normal equations are one compiled loop (:func:`_normal_equations`); the
+decisions around it (rejection, the corridor's weak direction) stay in numpy.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.ndimage import distance_transform_edt
 
 from p3dx_driver.odometry.frames import Pose2, compose
@@ -117,25 +123,61 @@ class DistanceField:
 
     def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distances (N,) and their gradients (N, 2) at points (N, 2); outside the window: inf, zero gradient."""
-        h, w = self.distance.shape
-        fx = (xy[:, 0] - self.origin[0]) / self.resolution - 0.5
-        fy = (xy[:, 1] - self.origin[1]) / self.resolution - 0.5
-        j0 = np.floor(fx).astype(np.int64)
-        i0 = np.floor(fy).astype(np.int64)
-        inside = (j0 >= 0) & (i0 >= 0) & (j0 < w - 1) & (i0 < h - 1)
-        j0c, i0c = np.clip(j0, 0, max(w - 2, 0)), np.clip(i0, 0, max(h - 2, 0))
-        ax, ay = fx - j0, fy - i0
-        d = self.distance
-        if w < 2 or h < 2:
-            return np.full(len(xy), np.inf), np.zeros((len(xy), 2))
-        d00, d01 = d[i0c, j0c], d[i0c, j0c + 1]
-        d10, d11 = d[i0c + 1, j0c], d[i0c + 1, j0c + 1]
-        value = (1 - ay) * ((1 - ax) * d00 + ax * d01) + ay * ((1 - ax) * d10 + ax * d11)
-        gx = ((1 - ay) * (d01 - d00) + ay * (d11 - d10)) / self.resolution
-        gy = ((1 - ax) * (d10 - d00) + ax * (d11 - d01)) / self.resolution
-        value = np.where(inside, value, np.inf)
-        grad = np.where(inside[:, None], np.stack([gx, gy], axis=1), 0.0)
-        return value, grad
+        return _sample_all(self.distance, float(self.origin[0]), float(self.origin[1]), float(self.resolution),
+                           np.ascontiguousarray(xy, dtype=np.float64))
+
+
+@njit(cache=True, nogil=True)
+def _bilinear(d: np.ndarray, ox: float, oy: float, res: float, px: float, py: float) -> tuple[float, float, float]:
+    """Bilinear distance and gradient at one point (cell centres at half cells); inf and zero outside the
+    window, or on a window too small to interpolate."""
+    h, w = d.shape
+    fx = (px - ox) / res - 0.5
+    fy = (py - oy) / res - 0.5
+    j0 = math.floor(fx)
+    i0 = math.floor(fy)
+    if j0 < 0 or i0 < 0 or j0 >= w - 1 or i0 >= h - 1:
+        return math.inf, 0.0, 0.0
+    ax, ay = fx - j0, fy - i0
+    d00, d01, d10, d11 = d[i0, j0], d[i0, j0 + 1], d[i0 + 1, j0], d[i0 + 1, j0 + 1]
+    value = (1 - ay) * ((1 - ax) * d00 + ax * d01) + ay * ((1 - ax) * d10 + ax * d11)
+    gx = ((1 - ay) * (d01 - d00) + ay * (d11 - d10)) / res
+    gy = ((1 - ax) * (d10 - d00) + ax * (d11 - d01)) / res
+    return value, gx, gy
+
+
+@njit(cache=True, nogil=True)
+def _sample_all(d: np.ndarray, ox: float, oy: float, res: float, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = xy.shape[0]
+    value, grad = np.empty(n), np.empty((n, 2))
+    for k in range(n):
+        value[k], grad[k, 0], grad[k, 1] = _bilinear(d, ox, oy, res, xy[k, 0], xy[k, 1])
+    return value, grad
+
+
+@njit(cache=True, nogil=True)
+def _normal_equations(d: np.ndarray, ox: float, oy: float, res: float, q: np.ndarray, x: float, y: float,
+                      th: float, max_corr: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One Gauss-Newton step's terms for robot-frame points ``q`` (N, 2) at pose (x, y, th): the normal
+    matrix H and vector b over the inliers (|distance| < ``max_corr``), the distances (N,) and the inlier
+    mask (N,)."""
+    c, s = math.cos(th), math.sin(th)
+    n = q.shape[0]
+    H, b = np.zeros((3, 3)), np.zeros(3)
+    r, inl = np.empty(n), np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        qx, qy = q[k, 0], q[k, 1]
+        value, gx, gy = _bilinear(d, ox, oy, res, x + c * qx - s * qy, y + s * qx + c * qy)
+        r[k] = value
+        if abs(value) < max_corr:
+            inl[k] = True
+            jt = gx * (-s * qx - c * qy) + gy * (c * qx - s * qy)
+            jac = (gx, gy, jt)
+            for i in range(3):
+                b[i] += jac[i] * value
+                for j in range(3):
+                    H[i, j] += jac[i] * jac[j]
+    return H, b, r, inl
 
 
 #: How deep inside an obstacle the field is resolved (m); deeper cells read this depth. A scan-built
@@ -188,19 +230,11 @@ def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, gu
     it = 0
     if not field.has_obstacles or len(q) < p.min_inliers:
         return _reject(guess, "nothing mapped to match against" if not field.has_obstacles else "too few returns", 0, 0.0, 0)
+    d, ox, oy, res = field.distance, float(field.origin[0]), float(field.origin[1]), float(field.resolution)
     for it in range(1, p.max_iterations + 1):
-        c, s = math.cos(th), math.sin(th)
-        world = np.stack([x + c * q[:, 0] - s * q[:, 1], y + s * q[:, 0] + c * q[:, 1]], axis=1)
-        r, g = field.sample(world)
-        inl = np.abs(r) < p.max_correspondence_m
+        H, b, r, inl = _normal_equations(d, ox, oy, res, q, float(x), float(y), float(th), p.max_correspondence_m)
         if inl.sum() < p.min_inliers:
             return _reject(guess, f"only {int(inl.sum())} points near mapped obstacles", int(inl.sum()), math.inf, it)
-        gi, ri, qi = g[inl], r[inl], q[inl]
-        # d world / d theta for each point
-        dth = np.stack([-s * qi[:, 0] - c * qi[:, 1], c * qi[:, 0] - s * qi[:, 1]], axis=1)
-        J = np.column_stack([gi[:, 0], gi[:, 1], (gi * dth).sum(axis=1)])
-        H = J.T @ J
-        b = J.T @ ri
         try:
             step = -np.linalg.solve(H + 1e-9 * np.eye(3), b)
         except np.linalg.LinAlgError:
