@@ -373,6 +373,6 @@ class Localiser:
     def _rebuild_field(self, t: float) -> None:
         g = self.grid
         x, y, _ = self.pose
-        self._field = DistanceField.around(g.occupied_mask(), g.resolution, g.origin, (x, y),
-                                           self.params.field_half_size_m)
+        self._field = DistanceField.around(g.log_odds, g.resolution, g.origin, (x, y), self.params.field_half_size_m,
+                                           occupied_above=g.occupied_log_odds)
         self._field_built, self._field_centre = t, (x, y)

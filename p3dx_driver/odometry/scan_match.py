@@ -108,8 +108,14 @@ class DistanceField:
 
     @classmethod
     def around(cls, occupied: np.ndarray, resolution: float, origin_xy: tuple[float, float],
-               centre_xy: tuple[float, float], half_size_m: float, *, surface: str = "centre") -> DistanceField:
-        """The field over a square window of the grid around ``centre_xy``: a full-map EDT costs too much per scan."""
+               centre_xy: tuple[float, float], half_size_m: float, *, surface: str = "centre",
+               occupied_above: float | None = None) -> DistanceField:
+        """The field over a square window of the grid around ``centre_xy``: a full-map EDT costs too much per scan.
+
+        With ``occupied_above``, ``occupied`` holds values (log-odds) and a cell is occupied above that
+        threshold, tested over the window only: thresholding a 100 m map whole to cut a 20 m window
+        from it cost more than the window's transform.
+        """
         h, w = occupied.shape
         ci = (centre_xy[1] - origin_xy[1]) / resolution
         cj = (centre_xy[0] - origin_xy[0]) / resolution
@@ -118,7 +124,10 @@ class DistanceField:
         j0, j1 = max(0, int(cj) - r), min(w, int(cj) + r + 1)
         if i0 >= i1 or j0 >= j1:
             return cls(np.zeros((1, 1), dtype=bool), resolution, origin_xy, surface=surface)
-        return cls(occupied[i0:i1, j0:j1], resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution),
+        window = occupied[i0:i1, j0:j1]
+        if occupied_above is not None:
+            window = window > occupied_above
+        return cls(window, resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution),
                    surface=surface)
 
     def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
