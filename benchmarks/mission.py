@@ -1,20 +1,22 @@
-"""Mission figures: the whole stack in lockstep on tasks of many worlds, IDLE against nearest frontier.
+"""Mission figures: a ``p3dx-bench`` campaign with this script's older flags, printed as one JSON object.
 
-For each task: success, path length, SPL (success weighted by optimal / actual path length), collisions
-(emulator ground truth, the robot's polygon footprint), our cycle compute (emulated devices excluded)
-both on the control path (SIP in to command out: ``cycle_*``) and for the whole cycle with the mapping
-and planning run after the command (``cycle_total_*``), the lockstep real-time factor and the time to
-the first motion command. Two honesty checks per run: a *false reached* (the mission said reached, the
-truth is farther than 0.75 m from the goal), and an *unreachable with a frontier left* (the mission
-gave up while its own final map still held a frontier the planner reaches). Prints one JSON object;
-keys carry their units.
+The runs are :func:`explorer.campaign.run_spec` (the whole stack in lockstep, judged on the emulator's
+ground truth), chosen by :func:`explorer.bench_cli.campaign_specs` and summarised by
+:func:`explorer.bench_cli.summarise_campaign`, so a figure printed here is the figure ``p3dx-bench``
+writes for the same runs. The flags map onto ``p3dx-bench``'s:
 
-Sets: ``dev`` (the five bundled dev worlds, 6 tasks each) and ``gen`` (the generalisation set:
-procedural buildings from seeds no training run uses, tasks planned on the true map,
-:func:`explorer.building_tasks.generalisation_set`).
+- ``--set dev|gen|all``: ``--worlds dev``, ``--worlds gen`` (the 40 generalisation buildings) or both;
+- ``--worlds a,b``: ``--only a --only b``; ``--tasks N``; ``--strategies idle,nf``: ``--strategy`` each;
+- ``--realistic``: ``--realistic on``; ``--workers N``; ``--ray ADDRESS``;
+- ``--out DIR``: keep ``results.jsonl``, the summary and the PNGs there (and resume from them); without
+  it the campaign runs in a temporary directory and only the JSON remains.
+
+Prints ``runs`` (every record), one entry per group (``source/strategy[/realistic]``, as in
+``summary.json``), ``table_i`` and ``spl_ratios``, ``realistic``, ``wall_s`` and ``machine``. Bad input is
+one line on stderr and exit 1.
 
 Run: ``python benchmarks/mission.py [--set dev|gen|all] [--worlds simple_rooms,cave] [--tasks 2]
-[--strategies idle,nf] [--realistic] [--workers 2]``.
+[--strategies idle,nf] [--realistic] [--workers 2] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -23,85 +25,61 @@ import argparse
 import json
 import os
 import platform
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
-import numpy as np
+from explorer.bench_cli import campaign_specs, summarise_campaign
+from explorer.campaign import run_campaign
+from explorer.campaign_summary import spl_ratios, table_i
+from p3dx_driver.cli_support import one_line_errors
 
-from explorer.building_tasks import generalisation_names, generalisation_world
-from explorer.campaign_summary import summarise
-from explorer.lockstep_run import run_task
-from explorer.policy.onnx_policy import OnnxPolicy
-from p3dx_driver.sim.world import World
-from p3dx_driver.sim.world_spec import BUNDLED_WORLDS, load_world
-
-DEV_WORLDS = ("simple_rooms", "cave", "autolab", "hospital_section", "hospital_narrow")
+#: ``--set`` as ``p3dx-bench --worlds`` values.
+SETS = {"dev": ["dev"], "gen": ["gen"], "all": ["dev", "gen"]}
 
 
-def _world(set_name: str, name: str) -> tuple[World, list[dict]]:
-    if set_name == "dev":
-        tasks = json.loads((BUNDLED_WORLDS / f"{name}.tasks.json").read_text())["tasks"]
-        return load_world(name), tasks
-    return generalisation_world(name)
+def _positive(text: str) -> int:
+    """argparse type: an int >= 1 (``--tasks 0`` would otherwise mean every task)."""
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, not {text!r}")
+    return int(text)
 
 
-def _job(args: tuple[str, str, int, str, bool]) -> dict:
-    set_name, name, task_index, strategy, realistic = args
-    world, tasks = _world(set_name, name)
-    return {"set": set_name, "world": name, "strategy": strategy,
-            **{k: v for k, v in run_task(world, tasks[task_index], strategy, _policy(), realistic=realistic).items()
-               if k != "result"}}
-
-
-_POLICY: OnnxPolicy | None = None
-
-
-def _policy() -> OnnxPolicy:
-    global _POLICY
-    if _POLICY is None:
-        _POLICY = OnnxPolicy()
-    return _POLICY
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--set", choices=("dev", "gen", "all"), default="dev")
+def _args() -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    ap.add_argument("--set", choices=tuple(SETS), default="dev")
     ap.add_argument("--worlds", default=None, help="comma-separated world names of the set (default: all)")
-    ap.add_argument("--tasks", type=int, default=None, help="at most this many tasks per world")
+    ap.add_argument("--tasks", type=_positive, default=None, help="at most this many tasks per world")
     ap.add_argument("--strategies", default="idle,nf")
     ap.add_argument("--realistic", action="store_true",
                     help="scanner noise and dropouts, wheel odometry error and slip, a biased gyro")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    args = ap.parse_args()
-    jobs = []
-    for set_name in (("dev", "gen") if args.set == "all" else (args.set,)):
-        if set_name == "dev":
-            names = list(DEV_WORLDS)
-        else:
-            names = generalisation_names()
-        if args.worlds:
-            names = [n for n in names if n in args.worlds.split(",")]
-        for name in names:
-            n_tasks = len(_world(set_name, name)[1])
-            for strategy in args.strategies.split(","):
-                for k in range(min(n_tasks, args.tasks or n_tasks)):
-                    jobs.append((set_name, name, k, strategy, args.realistic))
+    ap.add_argument("--workers", type=_positive, default=os.cpu_count() or 1)
+    ap.add_argument("--ray", default=None, help="run as Ray tasks at this address ('local' starts one here)")
+    ap.add_argument("--out", type=Path, default=None, help="keep the campaign's files here (default: none kept)")
+    return ap.parse_args()
+
+
+def _campaign(args: argparse.Namespace, out: Path) -> dict:
+    """Run the campaign into ``out`` and return the JSON this script prints."""
+    specs = campaign_specs(SETS[args.set], args.worlds.split(",") if args.worlds else [], args.strategies.split(","),
+                           1, "on" if args.realistic else "off", args.tasks, 600.0)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        runs = list(pool.map(_job, jobs))
-    out: dict[str, object] = {"runs": runs, "realistic": args.realistic, "wall_s": round(time.perf_counter() - t0, 1)}
-    for set_name in sorted({r["set"] for r in runs}):
-        for strategy in args.strategies.split(","):
-            rs = [r for r in runs if r["set"] == set_name and r["strategy"] == strategy]
-            if rs:
-                s = summarise(rs)
-                s["spl_by_world"] = {w: round(float(np.mean([r["spl"] for r in rs if r["world"] == w])), 3)
-                                     for w in dict.fromkeys(r["world"] for r in rs)}
-                out[f"{set_name}/{strategy}"] = s
-        idle, nf = out.get(f"{set_name}/idle"), out.get(f"{set_name}/nf")
-        if idle and nf and nf["spl_mean"] > 0:
-            out[f"{set_name}/idle_over_nf_spl"] = round(idle["spl_mean"] / nf["spl_mean"], 2)
-    out["machine"] = f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}"
+    records = run_campaign(specs, out / "results.jsonl", workers=args.workers, ray_address=args.ray)
+    groups = summarise_campaign(records, out, plots=args.out is not None)
+    rows = table_i(records)
+    return {"runs": records, **groups, "table_i": rows, "spl_ratios": spl_ratios(rows), "realistic": args.realistic,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}"}
+
+
+def main() -> None:
+    args = _args()
+    with one_line_errors("mission.py"):
+        if args.out is not None:
+            out = _campaign(args, args.out)
+        else:
+            with tempfile.TemporaryDirectory(prefix="mission-") as tmp:
+                out = _campaign(args, Path(tmp))
     print(json.dumps(out, indent=1))
 
 
