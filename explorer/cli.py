@@ -95,8 +95,10 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         if goal is not None and not all(math.isfinite(g) for g in goal):
             raise ConfigError(f"goal {goal} is not a pair of finite numbers")
         from explorer.policy.onnx_policy import OnnxPolicy
+        from p3dx_driver.odometry.scan_match import compile_kernels
 
         policy = OnnxPolicy(model) if model is not None else OnnxPolicy()
+        compile_kernels()  # before the robot streams: not between its first SIP and the mission's start
         run_dir = report or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir.mkdir(parents=True, exist_ok=True)
         if realtime and not emulator:

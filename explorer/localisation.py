@@ -28,7 +28,8 @@ from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.deskew import deskew
 from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate
 from p3dx_driver.odometry.frames import Pose2, between, compose, inverse
-from p3dx_driver.odometry.scan_match import DistanceField, MatchParams, MatchResult, match, scan_points
+from p3dx_driver.odometry.scan_match import (DistanceField, MatchParams, MatchResult, compile_kernels, match,
+                                            scan_points)
 from p3dx_driver.robot import RobotState
 
 
@@ -119,6 +120,7 @@ class Localiser:
     """Feed it every SIP state and every scan; read the fused pose and the three frames."""
 
     def __init__(self, grid: OccupancyGrid, laser_mount: Pose2, params: LocaliserParams = LocaliserParams()) -> None:
+        compile_kernels()  # before the first cycle, not in it
         self.grid = grid
         self.laser_mount = laser_mount
         self.params = params

@@ -215,6 +215,14 @@ def _depth_in_cells(occ: np.ndarray, max_depth: int) -> np.ndarray:
     return depth
 
 
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the matcher's kernels now, on tiny inputs: a caller with a
+    control loop calls this before its first cycle, so that cycle does not pay the 0.1-2 s it takes."""
+    d, q = np.zeros((2, 2)), np.zeros((1, 2))
+    _normal_equations(d, 0.0, 0.0, 1.0, q, 0.0, 0.0, 0.0, 1.0)
+    _sample_all(d, 0.0, 0.0, 1.0, q)
+
+
 def scan_points(angles: np.ndarray, ranges: np.ndarray, range_min: float, range_max: float) -> np.ndarray:
     """End points (N, 2) in the laser frame of the beams that returned."""
     ok = np.isfinite(ranges) & (ranges >= range_min) & (ranges <= range_max)
