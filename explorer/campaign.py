@@ -1,8 +1,10 @@
 """Campaigns: many missions (worlds x tasks x strategies x seeds x noise), run on local processes or on a
 Ray cluster, one JSON line per run, resumable.
 
-A run is :func:`explorer.lockstep_run.run_task`, the whole stack in lockstep judged on the emulator's
-truth, so the same :class:`RunSpec` gives the same record in a test, in a local worker or in a Ray task.
+A run is :func:`explorer.lockstep_run.run_task`, the whole stack in lockstep, bagged, and judged on the
+emulator's truth as read back from its bag, so the same :class:`RunSpec` gives the same record in a test,
+in a local worker or in a Ray task. The bags are deleted after scoring unless ``keep_bags`` names a
+directory to keep them in (on the machine that ran them: a Ray worker's own disk).
 Worlds come from a directory in the bundled worlds' layout (``worlds.json`` and ``NAME.tasks.json`` beside
 ``NAME.yaml``), or from the two named sets: ``dev`` (the bundled dev maps) and ``gen[:N]`` (the first N
 procedural generalisation buildings, 40 by default). A world that cannot be read (a malformed tasks file,
@@ -28,9 +30,10 @@ from pathlib import Path
 
 from p3dx_driver.errors import ConfigError
 
-#: Strategies a campaign may cross: the global layer's own (IDLE, nearest frontier) and GDAE's released
-#: heuristic (IDLE without the map-information term).
-STRATEGIES = ("idle", "nf", "idle_nomap")
+#: Strategies a campaign may cross: the global layer's own (IDLE, nearest frontier), GDAE's released
+#: heuristic (IDLE without the map-information term) and the oracle (IDLE on the true map: the bound on
+#: what exploration can reach, :data:`explorer.lockstep_run.ORACLE`).
+STRATEGIES = ("idle", "nf", "idle_nomap", "oracle")
 
 
 class CampaignError(ConfigError):
@@ -48,6 +51,13 @@ class RunSpec:
     seed: int = 0
     realistic: bool = False
     time_limit_s: float = 600.0
+
+    @property
+    def bag_name(self) -> str:
+        """The run's bag's name when a campaign keeps bags: source (a directory by its last part), world,
+        task, strategy, seed and noise, so no two runs of a campaign share one."""
+        return (f"{Path(self.source).name}-{self.world}-task{self.task}-{self.strategy}-seed{self.seed}"
+                f"{'-realistic' if self.realistic else ''}")
 
     @property
     def key(self) -> str:
@@ -179,9 +189,13 @@ _CACHE: dict[tuple[str, str, int], tuple] = {}
 _POLICY = None
 
 
-def run_spec(spec: RunSpec) -> dict:
+def run_spec(spec: RunSpec, keep_bags: Path | None = None) -> dict:
     """One run's record: the spec's fields and :func:`run_task`'s, or ``failed`` with the error. Never
-    raises: whatever goes wrong in a run is that run's result."""
+    raises: whatever goes wrong in a run is that run's result.
+
+    :param keep_bags: keep the run's bag there, as ``keep_bags/<spec.bag_name>``; None deletes it after
+        scoring. Not part of the spec: keeping a bag does not change the run.
+    """
     global _POLICY
     t0 = time.perf_counter()
     base = {"key": spec.key, **asdict(spec)}
@@ -199,7 +213,8 @@ def run_spec(spec: RunSpec) -> dict:
         task = dict(tasks[spec.task])
         if spec.seed:  # the seed draws the noise: the task id seeds the realistic emulator's streams
             task["id"] = int(task["id"]) + 1_000_003 * spec.seed
-        rec = run_task(world, task, spec.strategy, _POLICY, realistic=spec.realistic, time_limit_s=spec.time_limit_s)
+        rec = run_task(world, task, spec.strategy, _POLICY, realistic=spec.realistic, time_limit_s=spec.time_limit_s,
+                       bag_dir=keep_bags, run_name=spec.bag_name)
         rec.pop("result", None)
         rec["task"] = spec.task
         return {**base, **rec, "failed": False}
@@ -232,13 +247,13 @@ def read_results(results: Path) -> list[dict]:
     return out
 
 
-def _local(specs: list[RunSpec], workers: int) -> Iterator[dict]:
+def _local(specs: list[RunSpec], workers: int, keep_bags: Path | None) -> Iterator[dict]:
     """Records as runs finish, on ``workers`` processes; a pool a worker's death broke is replaced."""
     tries = {s.key: 0 for s in specs}
     todo = list(specs)
     while todo:
         with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-            pending = {pool.submit(run_spec, s): s for s in todo}
+            pending = {pool.submit(run_spec, s, keep_bags): s for s in todo}
             todo = []
             while pending:
                 finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -267,7 +282,7 @@ def _probe(address: str) -> None:
         raise CampaignError(f"Ray cluster at {address} does not answer: {exc.strerror or exc}") from None
 
 
-def _ray(specs: list[RunSpec], address: str) -> Iterator[dict]:
+def _ray(specs: list[RunSpec], address: str, keep_bags: Path | None) -> Iterator[dict]:
     """Records as runs finish, as Ray tasks on the cluster at ``address`` (``local`` starts one here)."""
     try:
         import ray
@@ -283,7 +298,7 @@ def _ray(specs: list[RunSpec], address: str) -> Iterator[dict]:
         raise CampaignError(f"Ray cluster at {address} does not answer: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
     try:
         remote = ray.remote(max_retries=1)(run_spec)
-        refs = {remote.remote(s): s for s in specs}
+        refs = {remote.remote(s, keep_bags): s for s in specs}
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1)
             for ref in ready:
@@ -298,13 +313,18 @@ def _ray(specs: list[RunSpec], address: str) -> Iterator[dict]:
 
 
 def run_campaign(specs: list[RunSpec], results: Path, *, workers: int | None = None, ray_address: str | None = None,
-                 on_record: Callable[[dict, int, int], None] | None = None) -> list[dict]:
+                 on_record: Callable[[dict, int, int], None] | None = None,
+                 keep_bags: Path | None = None) -> list[dict]:
     """Run every spec not already in ``results`` and append one JSON line per run as it finishes (flushed,
-    so a kill loses only the runs in flight); returns every record in the file."""
+    so a kill loses only the runs in flight); returns every record in the file.
+
+    :param keep_bags: keep every run's bag in this directory (see :func:`run_spec`); None keeps none.
+    """
     done = done_keys(results)
     todo = [s for s in specs if s.key not in done]
     results.parent.mkdir(parents=True, exist_ok=True)
-    stream = _ray(todo, ray_address) if ray_address else _local(todo, workers or os.cpu_count() or 1)
+    stream = (_ray(todo, ray_address, keep_bags) if ray_address
+              else _local(todo, workers or os.cpu_count() or 1, keep_bags))
     with results.open("a", encoding="utf-8") as out:
         for k, rec in enumerate(stream, 1):
             out.write(json.dumps(rec) + "\n")

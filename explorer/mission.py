@@ -35,6 +35,7 @@ from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.robot import P3dxRobot, RobotState
+from p3dx_driver.sim.map_file import OccupancyMap
 
 log = logging.getLogger(__name__)
 
@@ -162,13 +163,18 @@ class Mission:
 
     def __init__(self, robot: P3dxRobot, laser: LaserClient, policy: Policy, config: MissionConfig, *,
                  on_cycle: Callable[[CycleInfo], None] | None = None,
-                 safety: SafetyParams | None = None) -> None:
+                 safety: SafetyParams | None = None, prior: OccupancyMap | None = None) -> None:
+        """:param prior: a map known before the first scan, in the mission's map frame (the start pose):
+            the oracle baseline's true map. Scans still update it. Loop closure is off with a prior,
+            because a closure re-renders the map from its keyframes' scans alone and would drop it.
+        """
         self.robot, self.laser, self.policy, self.config = robot, laser, policy, config
         p = robot.params
         assert p is not None
         self.mount: Pose2 = (p.laser_x_m, p.laser_y_m, p.laser_th_rad)
-        self.grid = OccupancyGrid()
-        self.localiser = Localiser(self.grid, self.mount, LocaliserParams())
+        self.grid = OccupancyGrid() if prior is None else OccupancyGrid.from_occupancy_map(prior)
+        self.localiser = Localiser(self.grid, self.mount,
+                                   LocaliserParams() if prior is None else LocaliserParams(closure=None))
         footprint = p.footprint  # refuses a robot whose parameters give no body
         self.step_params = StepParams(strategy=config.strategy, laser_mount=self.mount, goal_tolerance=config.goal_tolerance,
                                       update_map=False,
