@@ -61,6 +61,12 @@ class TaskParams:
     goals_per_try: int = 64
 
 
+def reference_planner() -> PlannerParams:
+    """The planner that measures ``optimal_m``: today's defaults, but the single-level search pulled whole
+    (the mission's two-level search and pull horizon trade a little length for bounded time)."""
+    return PlannerParams(coarse_factor=0, pull_horizon_m=math.inf)
+
+
 def true_grid(world: World) -> OccupancyGrid:
     """The world's static map as a fully known mapper grid (occupied and free at their clamps)."""
     m = world.static_map
@@ -103,7 +109,7 @@ def make_tasks(world: World, n: int, seed: int, *, min_length_m: float, max_leng
     window that the planner connects.
     """
     rng = np.random.default_rng(seed)
-    planner = PlannerParams(coarse_factor=0, pull_horizon_m=math.inf)  # the shortest path, pulled whole
+    planner = reference_planner()
     costmap = build_costmap(true_grid(world), planner)
     pool = endpoints(world, params)
     cells = costmap.to_cell(pool)
@@ -183,7 +189,7 @@ def write_world_set(out_dir: str | Path, worlds: list[tuple[str, World]], tasks_
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    planner = PlannerParams(coarse_factor=0, pull_horizon_m=math.inf)  # the shortest path, pulled whole
+    planner = reference_planner()
     entries = []
     for name, world in worlds:
         if not _NAME.match(name):

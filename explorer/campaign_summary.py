@@ -193,10 +193,10 @@ def optimal_paths(world, tasks: list[dict]) -> list[np.ndarray | None]:  # type:
     """Per task, the path (N, 2) our planner finds on the true map with every cell known, start to goal, or
     None where it finds none. This is how :mod:`explorer.building_tasks` measures a task's ``optimal_m``
     (the bundled dev tasks' ``optimal_m`` came from a finer any-angle planner: up to 10 per cent shorter)."""
-    from explorer.building_tasks import true_grid
-    from explorer.planning.path import PlannerParams, build_costmap, plan
+    from explorer.building_tasks import reference_planner, true_grid
+    from explorer.planning.path import build_costmap, plan
 
-    params = PlannerParams()
+    params = reference_planner()
     costmap = build_costmap(true_grid(world), params)
     out: list[np.ndarray | None] = []
     for task in tasks:
