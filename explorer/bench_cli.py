@@ -73,6 +73,7 @@ def bench(worlds: list[str] = typer.Option(["dev"], "--worlds", help="'dev' (the
           ray: str | None = typer.Option(None, "--ray", help="Run as Ray tasks on the cluster at this address ('local' starts one here); needs the 'cluster' extra."),
           out: Path = typer.Option(Path("runs/campaign"), help="Where results.jsonl and the summary go."),
           no_plots: bool = typer.Option(False, "--no-plots", help="No PNGs: neither spl_by_world.png nor the per-world path overlays."),
+          keep_bags: Path | None = typer.Option(None, "--keep-bags", help="Keep every run's bag (judged from it either way) in this directory."),
           verbose: bool = typer.Option(False, "--verbose", "-v")) -> None:
     """Run every (world, task, strategy, seed, noise) not yet in OUT/results.jsonl, then summarise them all."""
     setup_logging(verbose)
@@ -86,7 +87,8 @@ def bench(worlds: list[str] = typer.Option(["dev"], "--worlds", help="'dev' (the
             typer.echo(f"[{k}/{n}] {rec['world']} task {rec['task']} {rec['strategy']} seed {rec['seed']}"
                        f"{' realistic' if rec['realistic'] else ''}: {status}")
 
-        records = run_campaign(specs, out / "results.jsonl", workers=workers, ray_address=ray, on_record=progress)
+        records = run_campaign(specs, out / "results.jsonl", workers=workers, ray_address=ray, on_record=progress,
+                               keep_bags=keep_bags)
         groups = summarise_campaign(records, out, plots=not no_plots)
         wall = time.perf_counter() - t0
         typer.echo(f"{len(records)} runs in {out / 'results.jsonl'} ({wall:.0f} s this time); summary in {out / 'summary.md'}")
