@@ -70,7 +70,7 @@ def bench(worlds: list[str] = typer.Option(["dev"], "--worlds", help="'dev' (the
           max_tasks: int | None = typer.Option(None, "--tasks", min=1, help="At most this many tasks per world."),
           time_limit: float = typer.Option(600.0, min=1.0, help="Seconds of robot time per run."),
           workers: int = typer.Option(os.cpu_count() or 1, min=1, help="Local worker processes."),
-          ray: str | None = typer.Option(None, "--ray", help="Run as Ray tasks on the cluster at this address ('local' starts one here); needs the 'cluster' extra."),
+          ray: str | None = typer.Option(None, "--ray", help="Run as Ray tasks on the cluster at this address ('local' starts one here with --workers CPUs); needs the 'cluster' extra."),
           out: Path = typer.Option(Path("runs/campaign"), help="Where results.jsonl and the summary go."),
           no_plots: bool = typer.Option(False, "--no-plots", help="No PNGs: neither spl_by_world.png nor the per-world path overlays."),
           keep_bags: Path | None = typer.Option(None, "--keep-bags", help="Keep every run's bag (judged from it either way) in this directory."),

@@ -282,8 +282,9 @@ def _probe(address: str) -> None:
         raise CampaignError(f"Ray cluster at {address} does not answer: {exc.strerror or exc}") from None
 
 
-def _ray(specs: list[RunSpec], address: str, keep_bags: Path | None) -> Iterator[dict]:
-    """Records as runs finish, as Ray tasks on the cluster at ``address`` (``local`` starts one here)."""
+def _ray(specs: list[RunSpec], address: str, keep_bags: Path | None, local_cpus: int) -> Iterator[dict]:
+    """Records as runs finish, as Ray tasks on the cluster at ``address`` (``local`` starts one here with
+    ``local_cpus`` CPUs: as many runs at once as the local pool's workers, so the two compare)."""
     try:
         import ray
     except ImportError:
@@ -291,7 +292,7 @@ def _ray(specs: list[RunSpec], address: str, keep_bags: Path | None) -> Iterator
     _probe(address)
     try:
         if address == "local":
-            ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+            ray.init(num_cpus=local_cpus, include_dashboard=False, log_to_driver=False)
         else:
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
     except Exception as exc:  # noqa: BLE001 - ray raises ConnectionError, RuntimeError, ...: all one line
@@ -323,8 +324,8 @@ def run_campaign(specs: list[RunSpec], results: Path, *, workers: int | None = N
     done = done_keys(results)
     todo = [s for s in specs if s.key not in done]
     results.parent.mkdir(parents=True, exist_ok=True)
-    stream = (_ray(todo, ray_address, keep_bags) if ray_address
-              else _local(todo, workers or os.cpu_count() or 1, keep_bags))
+    workers = workers or os.cpu_count() or 1
+    stream = _ray(todo, ray_address, keep_bags, workers) if ray_address else _local(todo, workers, keep_bags)
     with results.open("a", encoding="utf-8") as out:
         for k, rec in enumerate(stream, 1):
             out.write(json.dumps(rec) + "\n")
