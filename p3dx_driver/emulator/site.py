@@ -51,6 +51,7 @@ class Site:
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
         #: The body the world is tested against.
         self.footprint = self.robot.params.footprint
+        self._cover = tuple((x, y, r, math.hypot(x, y)) for x, y, r in self.footprint.covering_discs)
         x, y, th = config.start_pose
         if bool(self.world_at(now).collides_footprint(np.array([x, y, th]), self.footprint)):
             raise ConfigError(f"start pose ({x:.2f}, {y:.2f}, {th:.2f}) puts the robot inside an obstacle")
@@ -100,8 +101,7 @@ class Site:
         world = self.world_at(self.robot.now)
         fp = self.footprint
         dth = abs(float(wrap_angle(end[2] - start[2])))
-        reach = fp.circumradius + math.hypot(end[0] - start[0], end[1] - start[1])
-        if world.clearance_at(start[0], start[1]) > reach + _CLEAR_MARGIN_M:
+        if self._provably_free(world, start, math.hypot(end[0] - start[0], end[1] - start[1]), dth):
             return 1.0, None  # nothing within reach of any point of the move: what the sweep would say, unsampled
         a, b = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
         free = float(world.sweep_footprint(a, b, fp))
@@ -116,6 +116,25 @@ class Site:
         nudge = min(1.0, free + (world.static_map.resolution / 4) / max(step, 1e-9))
         touch = a + nudge * np.r_[b[:2] - a[:2], wrap_angle(b[2] - a[2])]
         return free, _contact_point(world, fp, touch)
+
+    def _provably_free(self, world: World, start: tuple[float, float, float], moved: float, dth: float) -> bool:
+        """Whether the ray field's clearance bound alone proves the move from ``start`` (the turning centre
+        moving ``moved`` m and turning ``dth`` rad) touches nothing, so the sampled sweep is not needed.
+
+        First the circumradius disc, grown by the move; failing that, each of the footprint's covering
+        discs (:attr:`Footprint.covering_discs`), grown by how far its own centre can travel (the move
+        plus its lever arm times the turn). The covering discs hug the oblong body, so a robot driving
+        beside a wall, whose circumradius disc already reaches the wall, is still proved clear.
+        """
+        x, y, th = start
+        if world.clearance_at(x, y) > self.footprint.circumradius + moved + _CLEAR_MARGIN_M:
+            return True
+        c, s = math.cos(th), math.sin(th)
+        for bx, by, radius, arm in self._cover:
+            need = radius + moved + arm * dth + _CLEAR_MARGIN_M
+            if not world.clearance_at(x + c * bx - s * by, y + s * bx + c * by) > need:
+                return False
+        return True
 
     def laser_source(self, max_range: float) -> RangeSource:
         """A range source for an emulated scanner of range ``max_range`` mounted on this robot.

@@ -25,6 +25,11 @@ import numpy as np
 
 from p3dx_driver.errors import ConfigError
 
+#: How many discs :attr:`Footprint.covering_discs` uses. For the P3-DX, the free-move shortcut of the
+#: emulator's physics clears 64 % of the steps of a building mission with one disc (the circumradius),
+#: 91 % with two, 93 % with three and 92 % with four (the ray field's bound is coarse by up to a cell).
+COVER_DISCS = 3
+
 
 @dataclass(frozen=True, eq=False)
 class Footprint:
@@ -57,6 +62,9 @@ class Footprint:
         normals.setflags(write=False)
         object.__setattr__(self, "_normals", normals)
         object.__setattr__(self, "_edges", edges)
+        # asked for at every physics step, so computed once
+        object.__setattr__(self, "_circumradius", float(np.hypot(v[:, 0], v[:, 1]).max()))
+        object.__setattr__(self, "_cover", _covering_discs(v, COVER_DISCS))
 
     @classmethod
     def rectangle(cls, width: float, length_front: float, length_rear: float) -> Footprint:
@@ -83,7 +91,17 @@ class Footprint:
     @property
     def circumradius(self) -> float:
         """Distance (m) from the turning centre to the farthest vertex: the disc a turn in place sweeps."""
-        return float(np.hypot(self.vertices[:, 0], self.vertices[:, 1]).max())
+        return self._circumradius
+
+    @property
+    def covering_discs(self) -> tuple[tuple[float, float, float], ...]:
+        """Discs ``(x, y, radius)`` (body frame, m) whose union covers the polygon.
+
+        A clearance bound proves a move free when every disc, grown by how far its centre travels, is
+        clear; :data:`COVER_DISCS` discs fit an oblong body far more tightly than the circumradius disc,
+        so a robot driving along a wall is proved clear where that disc would already reach the wall.
+        """
+        return self._cover
 
     @property
     def half_width(self) -> float:
@@ -146,6 +164,22 @@ class Footprint:
         cp = np.einsum("pak,pk->pa", axes[k], np.asarray(centres, dtype=np.float64))
         separated = (hi[k] < cp - reach[k]) | (lo[k] > cp + reach[k])
         return ~separated.any(axis=1)
+
+
+def _covering_discs(vertices: np.ndarray, n: int) -> tuple[tuple[float, float, float], ...]:
+    """``n`` discs covering the polygon: its bounding box cut into ``n`` equal slabs across the longer
+    side, each slab's circumscribed disc (every polygon point lies in some slab)."""
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    axis = 0 if hi[0] - lo[0] >= hi[1] - lo[1] else 1
+    cuts = np.linspace(lo[axis], hi[axis], n + 1)
+    half_across = 0.5 * (hi[1 - axis] - lo[1 - axis])
+    across = 0.5 * (hi[1 - axis] + lo[1 - axis])
+    radius = max(math.hypot(0.5 * float(d), half_across) for d in np.diff(cuts))  # equal, up to rounding
+    discs = []
+    for a in 0.5 * (cuts[:-1] + cuts[1:]):
+        x, y = (a, across) if axis == 0 else (across, a)
+        discs.append((float(x), float(y), radius))
+    return tuple(discs)
 
 
 def interpolate_motion(start: np.ndarray, end: np.ndarray, fractions: np.ndarray) -> np.ndarray:

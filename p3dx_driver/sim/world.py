@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt, label
@@ -99,12 +100,12 @@ class World:
         """The same world ``dt`` seconds later (only the people move)."""
         return replace(self, time=self.time + float(dt))
 
-    @property
+    @cached_property
     def people_xy(self) -> np.ndarray:
-        """(K, 2) centres of the people now."""
-        if not self.people:
-            return np.zeros((0, 2))
-        return np.stack([p.position(self.time) for p in self.people])
+        """(K, 2) centres of the people now (a world is one instant, so computed once per snapshot)."""
+        xy = np.stack([p.position(self.time) for p in self.people]) if self.people else np.zeros((0, 2))
+        xy.setflags(write=False)  # shared by every caller of this snapshot
+        return xy
 
     @property
     def people_radius(self) -> np.ndarray:
@@ -209,12 +210,7 @@ class World:
         flat = q.reshape(-1, 3)
         hit = _footprint_hits_cells(self.static_map, self.field, flat, footprint)
         if dynamic and self.people:
-            xy = self.people_xy
-            for k in range(len(xy)):
-                rel = xy[k] - flat[:, :2]
-                c, s = np.cos(flat[:, 2]), np.sin(flat[:, 2])
-                body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=-1)
-                hit |= footprint.signed_distance(body) <= self.people[k].radius
+            hit |= self._footprint_hits_people(flat, footprint)
         return hit.reshape(q.shape[:-1])
 
     def sweep_footprint(self, start: np.ndarray, end: np.ndarray, footprint: Footprint, *,
@@ -223,7 +219,10 @@ class World:
         the short way) the footprint can make before contact; 0.0 when the start already touches.
 
         Sampled so that no point of the body moves more than a quarter cell between samples, so a
-        corner cannot jump across a one-cell wall while the robot turns.
+        corner cannot jump across a one-cell wall while the robot turns. The samples of one move lie
+        within a few cells of each other, so the occupied cells near them are gathered once per move
+        (:func:`_footprint_sweep_hits`), the same exact test as :meth:`collides_footprint` at a fraction
+        of its cost.
         """
         a = np.asarray(start, dtype=np.float64)
         b = np.broadcast_to(np.asarray(end, dtype=np.float64), a.shape)
@@ -233,11 +232,26 @@ class World:
         longest = float(travel.max()) if len(a2) else 0.0
         n = max(2, math.ceil(longest / (self.static_map.resolution / 4)) + 1)
         f = np.linspace(0.0, 1.0, n)
-        blocked = self.collides_footprint(interpolate_motion(a2, b2, f), footprint, dynamic=dynamic)
+        poses = interpolate_motion(a2, b2, f)  # (N, n, 3)
+        blocked = np.zeros(poses.shape[:2], dtype=bool)
+        for i in range(len(poses)):
+            blocked[i] = _footprint_sweep_hits(self.static_map, self.field, poses[i], footprint)
+        if dynamic and self.people:
+            blocked |= self._footprint_hits_people(poses.reshape(-1, 3), footprint).reshape(blocked.shape)
         first = np.argmax(blocked, axis=1)
         fraction = np.where(blocked.any(axis=1), f[np.maximum(first - 1, 0)], 1.0)
         fraction[blocked[:, 0]] = 0.0
         return fraction.reshape(a.shape[:-1])
+
+    def _footprint_hits_people(self, poses: np.ndarray, footprint: Footprint) -> np.ndarray:
+        """Bool (N,): does the footprint at poses (N, 3) touch a person's disc."""
+        hit = np.zeros(len(poses), dtype=bool)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        for k, centre in enumerate(self.people_xy):
+            rel = centre - poses[:, :2]
+            body = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=-1)
+            hit |= footprint.signed_distance(body) <= self.people[k].radius
+        return hit
 
     def clearance_at(self, x: float, y: float, *, dynamic: bool = True) -> float:
         """A lower bound (m) on the distance from the point (x, y) to any wall (and person): the ray field's
@@ -285,7 +299,10 @@ def _occupied_near(grid: OccupancyMap, field: RayField, xy: np.ndarray,
                    reach: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The occupied cells within ``reach`` (m, plus a cell) of the points ``xy`` (N, 2) that the ray
     field does not prove clear: ``(near, point, centre)``, the indices of those points, and for every
-    such cell the index into ``near`` of its point and the cell's centre (P, 2)."""
+    such cell the index into ``near`` of its point and the cell's centre (P, 2).
+
+    The field's mask, not ``grid.occupied_mask``: that one is recomputed over the whole map on every
+    access, which on a 100 m building cost more than the test itself."""
     res = grid.resolution
     cells = grid.world_to_cell(xy)
     inside = grid.in_bounds(cells)
@@ -301,7 +318,7 @@ def _occupied_near(grid: OccupancyMap, field: RayField, xy: np.ndarray,
     valid = grid.in_bounds(cand)
     cy = np.clip(cand[..., 0], 0, grid.shape[0] - 1)
     cx = np.clip(cand[..., 1], 0, grid.shape[1] - 1)
-    point, cand_k = np.nonzero(valid & grid.occupied_mask[cy, cx])
+    point, cand_k = np.nonzero(valid & field.occupied[cy, cx])
     return near, point, grid.cell_to_world(cand[point, cand_k])
 
 
@@ -330,6 +347,40 @@ def _footprint_hits_cells(grid: OccupancyMap, field: RayField, poses: np.ndarray
     point, centres = point[close], centres[close]
     touching = footprint.hits_squares(poses[near], point, centres, 0.5 * res)
     hit[near[np.unique(point[touching])]] = True
+    return hit
+
+
+def _footprint_sweep_hits(grid: OccupancyMap, field: RayField, poses: np.ndarray, footprint: Footprint) -> np.ndarray:
+    """Bool (F,): :func:`_footprint_hits_cells` for the poses (F, 3) of one short move, by one gather.
+
+    The occupied cells whose squares could reach any of the poses' circumradius discs lie in one small
+    window around the move; they are found there once, and each pose is tested exactly against those
+    whose centre is within its circumradius plus a half diagonal (the same cut and the same
+    separating-axis test as the per-pose path, so the same answer).
+    """
+    res = grid.resolution
+    h, w = grid.shape
+    ox, oy = grid.origin[0], grid.origin[1]
+    hit = np.zeros(len(poses), dtype=bool)
+    reach = footprint.circumradius + res * math.sqrt(0.5)
+    xs, ys = poses[:, 0], poses[:, 1]
+    # one cell of slack on each side of the window keeps floor rounding from ever cutting a candidate
+    ix0 = max(math.floor((float(xs.min()) - reach - ox) / res) - 1, 0)
+    ix1 = min(math.floor((float(xs.max()) + reach - ox) / res) + 2, w)
+    iy0 = max(math.floor((float(ys.min()) - reach - oy) / res) - 1, 0)
+    iy1 = min(math.floor((float(ys.max()) + reach - oy) / res) + 2, h)
+    if ix0 >= ix1 or iy0 >= iy1:
+        return hit
+    cy, cx = np.nonzero(field.occupied[iy0:iy1, ix0:ix1])
+    if cy.size == 0:
+        return hit
+    centres = grid.cell_to_world(np.stack([cy + iy0, cx + ix0], axis=-1))
+    gap = np.hypot(centres[None, :, 0] - xs[:, None], centres[None, :, 1] - ys[:, None])  # (F, P)
+    point, cell = np.nonzero(gap <= reach)
+    if point.size == 0:
+        return hit
+    touching = footprint.hits_squares(poses, point, centres[cell], 0.5 * res)
+    hit[point[touching]] = True
     return hit
 
 
