@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import closing
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -247,27 +249,48 @@ def read_results(results: Path) -> list[dict]:
     return out
 
 
+def _worker_init() -> None:
+    """A pool worker dies on SIGTERM, as a process should. Forked from a CLI whose SIGTERM handler raises
+    KeyboardInterrupt (:func:`p3dx_driver.cli_support.one_line_errors`), it would otherwise catch that in
+    the run and carry on, and a stopped campaign would leave its workers running."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _local(specs: list[RunSpec], workers: int, keep_bags: Path | None) -> Iterator[dict]:
     """Records as runs finish, on ``workers`` processes; a pool a worker's death broke is replaced."""
     tries = {s.key: 0 for s in specs}
     todo = list(specs)
     while todo:
-        with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        with ProcessPoolExecutor(max_workers=max(1, workers), initializer=_worker_init) as pool:
             pending = {pool.submit(run_spec, s, keep_bags): s for s in todo}
             todo = []
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    spec = pending.pop(fut)
-                    try:
-                        yield fut.result()
-                    except BrokenProcessPool:
-                        tries[spec.key] += 1
-                        if tries[spec.key] >= 2:
-                            yield {"key": spec.key, **asdict(spec), "failed": True, "reached": False, "spl": 0.0,
-                                   "error": "worker died (its process ended without a result, twice)"}
-                        else:
-                            todo.append(spec)
+            try:
+                while pending:
+                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        spec = pending.pop(fut)
+                        try:
+                            yield fut.result()
+                        except BrokenProcessPool:
+                            tries[spec.key] += 1
+                            if tries[spec.key] >= 2:
+                                yield {"key": spec.key, **asdict(spec), "failed": True, "reached": False,
+                                       "spl": 0.0, "error": "worker died (its process ended without a result, twice)"}
+                            else:
+                                todo.append(spec)
+            except BaseException:  # stopped (SIGTERM, Ctrl-C) or abandoned: the runs in flight go too
+                _stop_workers(pool)
+                raise
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued runs and terminate the workers: leaving the pool's block would otherwise wait for
+    every run in flight, up to its full time limit. The executor offers no public way before Python 3.14
+    (``terminate_workers``), hence its ``_processes``."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        proc.terminate()
 
 
 def _probe(address: str) -> None:
@@ -326,7 +349,7 @@ def run_campaign(specs: list[RunSpec], results: Path, *, workers: int | None = N
     results.parent.mkdir(parents=True, exist_ok=True)
     workers = workers or os.cpu_count() or 1
     stream = _ray(todo, ray_address, keep_bags, workers) if ray_address else _local(todo, workers, keep_bags)
-    with results.open("a", encoding="utf-8") as out:
+    with results.open("a", encoding="utf-8") as out, closing(stream):  # a failed write stops the workers too
         for k, rec in enumerate(stream, 1):
             out.write(json.dumps(rec) + "\n")
             out.flush()

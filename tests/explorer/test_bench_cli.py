@@ -36,3 +36,46 @@ def test_no_plots_then_a_resumed_rerun_with_plots(tmp_path: Path) -> None:
     assert (out / "paths_worlds_hall.png").stat().st_size > 5_000 and (out / "spl_by_world.png").is_file()
     doc = json.loads((out / "summary.json").read_text())
     assert doc["table_i"]["idle"]["reached"] == 1 and "## Table I" in (out / "summary.md").read_text()
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Live (not zombie) processes of the process group ``pgid``, from /proc."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_sigterm_stops_the_campaign_and_its_workers(tmp_path: Path) -> None:
+    """A campaign whose command gets SIGTERM (systemd, a cluster's scheduler, ``kill PID``) ends at once,
+    workers and all, rather than wait for the missions in flight."""
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([*BENCH, "--worlds", "dev", "--only", "hospital_section", "--tasks", "2", "--strategy",
+                             "idle", "--workers", "2", "--no-plots", "--out", str(tmp_path / "c")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_group_members(proc.pid)) < 3 and time.monotonic() < deadline:  # the CLI and two workers
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.2)
+        assert len(_group_members(proc.pid)) >= 3, "the workers never started"
+        time.sleep(2.0)  # into the missions
+        proc.send_signal(signal.SIGTERM)  # the command alone, as `kill PID` does
+        proc.wait(timeout=10)  # the missions in flight have tens of seconds to go
+        assert proc.returncode != 0
+        deadline = time.monotonic() + 10
+        while _group_members(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _group_members(proc.pid), "workers outlived the campaign"
+    finally:
+        if proc.poll() is None or _group_members(proc.pid):  # only the group this test started
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
