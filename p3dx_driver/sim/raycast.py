@@ -11,10 +11,9 @@ dilated by one cell (for cell offset (dx, dy) the distance between squares is at
 therefore jump that far without meeting a wall. Where the bound is 0 (the cell touches a wall) the ray
 takes one exact Amanatides-Woo step to the next cell boundary instead, so a hit is reported at the boundary
 of the first occupied cell the ray enters: the same answer as exact traversal, but with open space crossed
-in a few jumps. Every iteration runs over all still-active rays at once, until only a few (long rays down
-corridors) are left: those finish one by one on numpy scalars, by the same float32 operations in the same
-order, because a round of array operations costs the same for 5 rays as for 500. So a ray's range never
-depends on the batch it was cast in.
+in a few jumps. Each ray is marched on its own in one compiled loop (:func:`_march`, numba, float32
+throughout): a scan of a few hundred beams costs a round of numpy calls per step otherwise, 1.6-2.6 ms a
+scan in a 100 m building against 0.15 ms compiled. A ray's range never depends on the batch it was cast in.
 
 Conventions: ranges in metres from the ray origin; the hit point is where the ray enters the first
 occupied cell (an origin inside an occupied cell gives 0). Space outside the grid is free. A ray that meets
@@ -24,9 +23,9 @@ nothing within ``max_range`` returns ``miss`` (``+inf`` by default, REP-117's "n
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
@@ -38,10 +37,6 @@ _OCCUPIED = np.float32(-1.0)
 _OUTSIDE = np.float32(-2.0)
 #: Stand-in for a zero direction component, so 1/d stays finite and the axis is never chosen.
 _TINY = 1e-20
-#: Compact the active-ray arrays once this fraction of them has finished.
-_COMPACT_AT = 0.25
-#: Finish the rays one by one (:func:`_finish_ray`) once this few are left.
-_SCALAR_AT = 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,93 +128,58 @@ def cast(
     dy[dy == 0] = _TINY
     px = np.repeat(((origins[:, 0] - field.origin_xy[0]) / res).astype(np.float32), shape[1])
     py = np.repeat(((origins[:, 1] - field.origin_xy[1]) / res).astype(np.float32), shape[1])
-    inv_x, inv_y = np.float32(1) / dx, np.float32(1) / dy
-    t_max = np.float32(max_range / res)
-
-    # Enter the grid box [0, W] x [0, H] (slab method) if the origin lies outside it.
-    tx0, tx1 = -px * inv_x, (width - px) * inv_x
-    ty0, ty1 = -py * inv_y, (height - py) * inv_y
-    t_in = np.maximum(np.maximum(np.minimum(tx0, tx1), np.minimum(ty0, ty1)), np.float32(0))
-    t_out = np.minimum(np.maximum(tx0, tx1), np.maximum(ty0, ty1))
-    ray = np.flatnonzero((t_in <= t_out) & (t_in <= t_max))
-    px, py, dx, dy, inv_x, inv_y, t = px[ray], py[ray], dx[ray], dy[ray], inv_x[ray], inv_y[ray], t_in[ray]
-    # Cell indices are kept as integral float32 so every operation below stays in float32.
-    ix = np.clip(np.floor(px + t * dx), 0, width - 1)
-    iy = np.clip(np.floor(py + t * dy), 0, height - 1)
-    step_x = np.where(dx > 0, 1, -1).astype(np.float32)
-    step_y = np.where(dy > 0, 1, -1).astype(np.float32)
-    # The next x boundary is at ix + (dx > 0): tx = (ix + edge_x) / dx with edge_x folding in -px.
-    edge_x = (dx > 0).astype(np.float32) - px
-    edge_y = (dy > 0).astype(np.float32) - py
-
-    table, row = field.padded, np.float32(width + 2)
-    offset = np.float32(width + 3)
-    live = np.ones(ray.size, dtype=bool)
-    n_live = ray.size
-    budget = 4 * (width + height) + 8  # iterations; no ray needs more
-    while n_live > _SCALAR_AT and budget > 0:
-        budget -= 1
-        # Finished rays keep drifting until the next compaction; ``clip`` keeps their lookups in range.
-        c = table.take((iy * row + ix + offset).astype(np.intp), mode="clip")
-        stop = live & (c < 0)
-        if stop.any():
-            hit = stop & (c == _OCCUPIED)
-            out[ray[hit]] = t[hit] * np.float32(res)
-            live &= ~stop
-        # Both moves for every ray; the right one per ray is picked with ``jump``.
-        tx = (ix + edge_x) * inv_x
-        ty = (iy + edge_y) * inv_y
-        along_x = tx < ty
-        jump = c > 0
-        t = np.where(jump, t + c, np.minimum(tx, ty))
-        ix = np.where(jump, np.floor(px + t * dx), ix + step_x * along_x)
-        iy = np.where(jump, np.floor(py + t * dy), iy + step_y * ~along_x)
-        live &= t <= t_max
-        alive = int(np.count_nonzero(live))
-        if alive < (1 - _COMPACT_AT) * n_live:
-            keep = np.flatnonzero(live)
-            ray, px, py, dx, dy = ray[keep], px[keep], py[keep], dx[keep], dy[keep]
-            inv_x, inv_y, t, ix, iy = inv_x[keep], inv_y[keep], t[keep], ix[keep], iy[keep]
-            step_x, step_y, edge_x, edge_y = step_x[keep], step_y[keep], edge_x[keep], edge_y[keep]
-            live = np.ones(keep.size, dtype=bool)
-            n_live = keep.size
-    for k in np.flatnonzero(live):
-        hit_t = _finish_ray(table, width, int(ix[k]), int(iy[k]), t[k], px[k], py[k], dx[k], dy[k],
-                            inv_x[k], inv_y[k], step_x[k], step_y[k], edge_x[k], edge_y[k], t_max, budget)
-        if hit_t is not None:
-            out[ray[k]] = hit_t * np.float32(res)
+    _march(field.padded, width, height, px, py, dx, dy, np.float32(max_range / res), np.float32(res), out)
     return out.reshape(shape)
 
 
-def _finish_ray(table: np.ndarray, width: int, ix: int, iy: int, t: np.float32, px: np.float32,
-                py: np.float32, dx: np.float32, dy: np.float32, inv_x: np.float32, inv_y: np.float32,
-                step_x: np.float32, step_y: np.float32, edge_x: np.float32, edge_y: np.float32,
-                t_max: np.float32, budget: int) -> np.float32 | None:
-    """One ray of :func:`cast`'s loop, continued alone: the same float32 operations in the same order, so
-    a ray ends exactly where the vectorised loop would have ended it.
+@numba.njit(cache=True)
+def _march(table: np.ndarray, width: int, height: int, px: np.ndarray, py: np.ndarray, dx: np.ndarray,
+           dy: np.ndarray, t_max: np.float32, res: np.float32, out: np.ndarray) -> None:
+    """March every ray (origin ``px, py`` and direction ``dx, dy`` in cells, float32) through the field's
+    lookup table, writing ``t * res`` into ``out`` where it enters an occupied cell.
 
-    The last few rays of a batch (long ones down corridors) would otherwise cost a whole round of array
-    operations per step each; on numpy scalars a step costs a small fraction of that.
+    Every constant is float32 and nothing is fused (no fastmath), so this is the IEEE float32 arithmetic
+    the vectorised numpy march did, in the same order, and gives the same ranges bit for bit. Cell indices
+    are integral float32 for the same reason.
     """
-    sx, sy = int(step_x), int(step_y)
+    w32, h32 = np.float32(width), np.float32(height)
+    zero, one = np.float32(0.0), np.float32(1.0)
     row, offset, last = width + 2, width + 3, table.size - 1
-    for _ in range(budget):
-        c = table[min(max(iy * row + ix + offset, 0), last)]
-        if c < 0:
-            return t if c == _OCCUPIED else None
-        if c > 0:
-            t = t + c
-            ix, iy = math.floor(px + t * dx), math.floor(py + t * dy)
-        else:
-            tx = (ix + edge_x) * inv_x
-            ty = (iy + edge_y) * inv_y
-            if tx < ty:
-                t, ix = tx, ix + sx
+    budget = 4 * (width + height) + 8  # steps; no ray needs more
+    for i in range(px.size):
+        x0, y0, ddx, ddy = px[i], py[i], dx[i], dy[i]
+        inv_x, inv_y = one / ddx, one / ddy
+        # Enter the grid box [0, W] x [0, H] (slab method) if the origin lies outside it.
+        tx0, tx1 = -x0 * inv_x, (w32 - x0) * inv_x
+        ty0, ty1 = -y0 * inv_y, (h32 - y0) * inv_y
+        t = max(max(min(tx0, tx1), min(ty0, ty1)), zero)
+        if not (t <= min(max(tx0, tx1), max(ty0, ty1)) and t <= t_max):
+            continue
+        ix = min(max(np.floor(x0 + t * ddx), zero), w32 - one)
+        iy = min(max(np.floor(y0 + t * ddy), zero), h32 - one)
+        step_x = one if ddx > 0 else -one
+        step_y = one if ddy > 0 else -one
+        # The next x boundary is at ix + (dx > 0): tx = (ix + edge_x) / dx with edge_x folding in -px.
+        edge_x = (one if ddx > 0 else zero) - x0
+        edge_y = (one if ddy > 0 else zero) - y0
+        for _ in range(budget):
+            c = table[min(max(int(iy) * row + int(ix) + offset, 0), last)]
+            if c < 0:
+                if c == _OCCUPIED:
+                    out[i] = t * res
+                break
+            if c > 0:
+                t = t + c
+                ix, iy = np.floor(x0 + t * ddx), np.floor(y0 + t * ddy)
             else:
-                t, iy = ty, iy + sy
-        if not t <= t_max:
-            return None
-    return None
+                tx = (ix + edge_x) * inv_x
+                ty = (iy + edge_y) * inv_y
+                if tx < ty:
+                    t, ix = tx, ix + step_x
+                else:
+                    t, iy = ty, iy + step_y
+            if not t <= t_max:
+                break
 
 
 def cast_reference(
