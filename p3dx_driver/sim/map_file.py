@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,11 @@ _PIXEL_FREE, _PIXEL_UNKNOWN, _PIXEL_OCCUPIED = 254, 205, 0
 
 _REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 _MODES = ("trinary", "scale", "raw")
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,15 +81,16 @@ class OccupancyMap:
         """(H, W) in cells."""
         return self.occupancy.shape  # type: ignore[return-value]
 
-    @property
+    @cached_property
     def occupied_mask(self) -> np.ndarray:
-        """Bool (H, W): cells that block a beam or a robot (value >= :data:`OCCUPIED_AT`)."""
-        return self.occupancy >= OCCUPIED_AT
+        """Bool (H, W), read-only: cells that block a beam or a robot (value >= :data:`OCCUPIED_AT`).
+        Computed once: the map never changes, and a 100 m map's mask costs 0.4 ms a time."""
+        return _read_only(self.occupancy >= OCCUPIED_AT)
 
-    @property
+    @cached_property
     def free_mask(self) -> np.ndarray:
-        """Bool (H, W): cells known to be free (0 <= value < :data:`FREE_BELOW`)."""
-        return (self.occupancy >= FREE) & (self.occupancy < FREE_BELOW)
+        """Bool (H, W), read-only: cells known to be free (0 <= value < :data:`FREE_BELOW`)."""
+        return _read_only((self.occupancy >= FREE) & (self.occupancy < FREE_BELOW))
 
     def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Cell indices ``(iy, ix)`` (int64, shape (..., 2)) containing world points ``(x, y)`` (..., 2).
