@@ -2,8 +2,9 @@
 
 A 100 m x 100 m procedural office building (no people), a goal in its far corner and a mission of up to
 ``--distance`` m (default 500) with the whole stack in lockstep. The cycle figures (SIP to command, and
-the whole cycle with the deferred work after the command) are cut into segments of 50 m of driving, and
-the lockstep speed is the robot's time over the wall time. Prints one JSON object.
+the whole cycle with the deferred work after the command, and the deferred work alone) are cut into
+segments of 50 m of driving, with the count of cycles whose work ran past the next SIP, and the lockstep
+speed is the robot's time over the wall time (emulator included). Prints one JSON object.
 
 Run: ``python benchmarks/scale.py [--distance 500] [--seed 3]`` (several minutes on two cores).
 """
@@ -43,10 +44,22 @@ def _free_corners(world) -> tuple[tuple[float, float], tuple[float, float]]:  # 
     return (float(s[0]), float(s[1])), (float(g[0]), float(g[1]))
 
 
+#: The robot's SIP period (s): deferred work that runs past it delays the next cycle.
+SIP_PERIOD_S = 0.1
+
+
 def _stats(ms: list[float]) -> dict:
     a = np.array(ms)
     return {"cycles": int(a.size), "median_ms": round(float(np.median(a)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3),
             "max_ms": round(float(a.max()), 3)} if a.size else {"cycles": 0}
+
+
+def _segment(to_m: float, control: list[float], whole: list[float]) -> dict:
+    """One stretch's figures: the control path, the deferred work after the command (whole minus control)
+    and the cycles whose whole work ran past the next SIP."""
+    deferred = [w - c for c, w in zip(control, whole)]
+    return {"to_m": round(to_m), "control_path": _stats(control), "deferred": _stats(deferred),
+            "whole_cycle": _stats(whole), "past_next_sip": int(sum(w > SIP_PERIOD_S * 1e3 for w in whole))}
 
 
 def main() -> None:
@@ -75,7 +88,7 @@ def main() -> None:
         control.append(c.compute_s * 1e3)
         whole.append(c.total_s * 1e3)
         if c.distance_m >= state["next"]:
-            segments.append({"to_m": round(state["next"]), "control_path": _stats(control), "whole_cycle": _stats(whole)})
+            segments.append(_segment(state["next"], control, whole))
             control.clear()
             whole.clear()
             state["next"] += SEGMENT_M
@@ -90,7 +103,7 @@ def main() -> None:
     robot.close()
     laser.close()
     if control:
-        segments.append({"to_m": round(result.distance_m), "control_path": _stats(control), "whole_cycle": _stats(whole)})
+        segments.append(_segment(result.distance_m, control, whole))
     print(json.dumps({
         "building_m": [args.size, args.size], "seed": args.seed, "build_s": round(build_s, 1),
         "outcome": result.outcome, "reason": result.reason, "distance_m": round(result.distance_m, 1),
@@ -99,6 +112,8 @@ def main() -> None:
         "map_cells": int(np.prod(mission.grid.shape)), "segments": segments,
         "control_path_all": _stats([t * 1e3 for t in result.cycle_compute_s]),
         "whole_cycle_all": _stats([t * 1e3 for t in result.cycle_total_s]),
+        "deferred_all": _stats([(w - c) * 1e3 for c, w in zip(result.cycle_compute_s, result.cycle_total_s)]),
+        "past_next_sip": int(sum(w > SIP_PERIOD_S for w in result.cycle_total_s)),
         "machine": f"{platform.machine()} {os.cpu_count()} cores, Python {platform.python_version()}",
     }, indent=1))
 

@@ -34,7 +34,9 @@ unreachable target costs a block flood, not a full one. A band search that fails
 too optimistic: a wall crossing a block diagonally) falls back to the full search, so the planner
 finds a path exactly when the single-level search does; it may be a little longer, as the band keeps
 to the block route (``coarse_factor=0`` gives the single-level, shortest search: the benchmark tasks'
-optimal lengths use it).
+optimal lengths use it). Routes along the band are not the shortest, and that changed what IDLE did in
+a dev world (see ``exact_search_cells``), so maps up to 50 m x 50 m are searched on one level, which
+costs 10-30 ms there; the two levels are for the large buildings, where one level costs hundreds.
 
 The costmap is cached on the grid and updated incrementally: only the cells near the boxes the mapper
 logged since the last build are recomputed (:meth:`OccupancyGrid.changed_box`), with results identical
@@ -103,6 +105,11 @@ class PlannerParams:
         wide, so blocks of 2 (or 3) always leave a whole row of blocked blocks along a straight wall; at 4
         walls straddling block borders leak, and 15 of 40 band searches fell back to the full one.
     :ivar band_blocks: how many blocks either side of the block path the second level may use. Ours: 2.
+    :ivar exact_search_cells: a planning grid of at most this many cells is searched on one level, the
+        shortest path, whatever ``coarse_factor`` says. Ours: 250 000 (50 m x 50 m), every dev world and
+        generalisation building: the band's route differs from the shortest, and in one hospital_narrow
+        task that sent IDLE (and the oracle) to and fro for 600 s where the shortest routes reached in
+        328 s. Above it, the two-level search keeps a plan to tens of milliseconds.
     :ivar pull_horizon_m: the path is string-pulled this far along (m) and left as raw cells beyond, which
         keep the clearance by construction. The robot replans before it drives past its look-ahead, so
         only the first legs are driven; pulling a 90 m path whole cost 64 ms of the 75 ms a plan took.
@@ -119,6 +126,7 @@ class PlannerParams:
     snap_radius: float = 0.6
     coarse_factor: int = 2
     band_blocks: int = 2
+    exact_search_cells: int = 250_000
     pull_horizon_m: float = 12.0
 
     def __post_init__(self) -> None:
@@ -778,7 +786,7 @@ def _search(costmap: Costmap, start: tuple[int, int], goal: tuple[int, int], p: 
     """Planning cells (N, 2) of a cheapest path start -> goal, or None when there is none (module notes:
     a block search, then a band search, then the full search only where the band failed)."""
     f = p.coarse_factor
-    if f == 0:
+    if f == 0 or costmap.weights.size <= p.exact_search_cells:
         return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)
     blocks = costmap.block_weights(f)
     route = pyastar2d.astar_path(blocks, (start[0] // f, start[1] // f), (goal[0] // f, goal[1] // f),

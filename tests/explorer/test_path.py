@@ -266,7 +266,7 @@ def test_the_two_level_search_finds_a_path_exactly_when_the_single_level_one_doe
     """Random pairs over a half-known building: the block lattice never loses a path (it is optimistic,
     and a failed band falls back to the full search), and the band keeps paths near the shortest."""
     grid = _half_known_building()
-    two = PlannerParams()
+    two = PlannerParams(exact_search_cells=0)  # two levels however small the map
     one = PlannerParams(coarse_factor=0)
     cm = build_costmap(grid, two)
     rng = np.random.default_rng(4)
@@ -283,6 +283,21 @@ def test_the_two_level_search_finds_a_path_exactly_when_the_single_level_one_doe
     assert found >= 30
 
 
+def test_a_small_map_is_searched_on_one_level():
+    """Up to ``exact_search_cells`` the plan is the single-level search's, the shortest."""
+    grid = _half_known_building()
+    cm = build_costmap(grid)
+    assert cm.weights.size <= PlannerParams().exact_search_cells
+    one = PlannerParams(coarse_factor=0)
+    rng = np.random.default_rng(9)
+    free = np.argwhere(~cm.blocked)
+    for a, b in cm.to_world(free[rng.choice(len(free), size=(10, 2))]):
+        p_default, p_one = plan(cm, a, b), plan(build_costmap(grid, one), a, b, one)
+        assert (p_default is None) == (p_one is None)
+        if p_one is not None:
+            np.testing.assert_array_equal(p_default.cells, p_one.cells)
+
+
 def test_an_enclosed_target_is_refused_by_the_block_search():
     """A target walled in: the block lattice has no path, which proves the planning lattice has none."""
     grid = _room_with_door(0.8)
@@ -291,6 +306,7 @@ def test_an_enclosed_target_is_refused_by_the_block_search():
     grid.log_odds[a[0]:b[0], a[1]:b[1]] = 3.0
     grid.log_odds[a[0] + 4:b[0] - 4, a[1] + 4:b[1] - 4] = -2.0  # a sealed 1.6 m x 1.1 m box of free space
     grid.mark_dirty((a[0], b[0], a[1], b[1]))
-    cm = build_costmap(grid)
-    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 1.75])) is None
-    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 4.0])) is not None
+    two = PlannerParams(exact_search_cells=0)
+    cm = build_costmap(grid, two)
+    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 1.75]), two) is None
+    assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 4.0]), two) is not None
