@@ -1,12 +1,14 @@
 """Does a campaign scale with its workers, and does Ray give the same runs as the local pool?
 
-The same runs (by default the first ``--tasks`` tasks of two dev worlds, IDLE) go three times through
-:func:`explorer.campaign.run_campaign`: on one local worker, on ``--workers`` local workers, and as Ray
-tasks on a local Ray instance with that many CPUs (``--no-ray`` skips it; Ray needs the ``cluster``
-extra). Throughput is runs per hour of wall time, process starts and Ray's own start included; the Ray
+The same runs (by default the six tasks of autolab and hospital_section, IDLE: twelve runs of 2-10 s
+of wall time) go three times through :func:`explorer.campaign.run_campaign`: on one local worker, on
+``--workers`` local workers, and as Ray tasks on a local Ray instance with that many CPUs (``--no-ray``
+skips it; Ray needs the ``cluster`` extra). Throughput is runs per hour of wall time, process starts and Ray's own start included; the Ray
 runs are compared with the local pool's run for run (reached, SPL, path length). Prints one JSON object.
 
-Run: ``python benchmarks/campaign_throughput.py [--workers 2] [--tasks 3] [--only simple_rooms --only cave]``.
+Run: ``python benchmarks/campaign_throughput.py [--workers 2] [--tasks 6] [--only autolab --only
+hospital_section]``. A campaign of a few short runs measures process and Ray start-up more than the runs:
+six runs of 2-6 s gave 1.4x and Ray at 0.65-0.8 of the pool.
 """
 
 from __future__ import annotations
@@ -39,11 +41,11 @@ def _figures(records: list[dict], wall_s: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--tasks", type=int, default=3, help="tasks per world")
+    ap.add_argument("--tasks", type=int, default=6, help="tasks per world")
     ap.add_argument("--only", action="append", default=None, help="dev worlds to use (repeat)")
     ap.add_argument("--no-ray", action="store_true")
     args = ap.parse_args()
-    only = args.only or ["simple_rooms", "cave"]
+    only = args.only or ["autolab", "hospital_section"]
     specs = campaign_specs(["dev"], only, ["idle"], 1, "off", args.tasks, 600.0)
     out: dict = {"specs": len(specs), "worlds": only, "workers": args.workers}
     with tempfile.TemporaryDirectory(prefix="p3dx-throughput-") as tmp:
