@@ -203,9 +203,10 @@ class Costmap:
 
     @cached_property
     def sight_code(self) -> np.ndarray:
-        """uint8 (h, w) for the coarse pass of :func:`segments_clear`: 1 deep, 2 near, 4 unknown."""
-        return (self.wall_deep.view(np.uint8) | (self.wall_near.view(np.uint8) << 1)
-                | ((~self.known).view(np.uint8) << 2))
+        """uint8 (h, w) for the coarse pass of :func:`segments_clear`: 1 deep, 2 near, 4 unknown. Computed
+        once over the whole grid, then carried from snapshot to snapshot by the costmap layer, which
+        recomputes only the changed box (2 ms a snapshot on a 100 m map otherwise)."""
+        return _sight_code(self.wall_deep, self.wall_near, self.known)
 
     @property
     def fine_margin(self) -> float:
@@ -430,11 +431,21 @@ class _CostmapLayer:
         wsub[t_sub] += np.float32(p.tight_cost)
         wsub[blocked[cy0:cy1, cx0:cx1]] = np.inf
         weights[cy0:cy1, cx0:cx1] = wsub
-        return Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
-                       resolution=cm.resolution, origin=cm.origin, unknown_cost=cm.unknown_cost,
-                       fine_occupied=fine_occupied, fine_near=fine_near, fine_resolution=cm.fine_resolution,
-                       clearance=cm.clearance, wall_near=wall_near, wall_deep=wall_deep,
-                       blocks=_update_blocks(cm.blocks, weights, (cy0, cy1, cx0, cx1)))
+        new = Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,
+                      resolution=cm.resolution, origin=cm.origin, unknown_cost=cm.unknown_cost,
+                      fine_occupied=fine_occupied, fine_near=fine_near, fine_resolution=cm.fine_resolution,
+                      clearance=cm.clearance, wall_near=wall_near, wall_deep=wall_deep,
+                      blocks=_update_blocks(cm.blocks, weights, (cy0, cy1, cx0, cx1)))
+        if "sight_code" in cm.__dict__:  # computed on the old snapshot: carry it over, the box recomputed
+            code = cm.sight_code.copy()
+            code[cy0:cy1, cx0:cx1] = _sight_code(wall_deep[cy0:cy1, cx0:cx1], wall_near[cy0:cy1, cx0:cx1],
+                                                 known[cy0:cy1, cx0:cx1])
+            new.__dict__["sight_code"] = code
+        return new
+
+
+def _sight_code(wall_deep: np.ndarray, wall_near: np.ndarray, known: np.ndarray) -> np.ndarray:
+    return wall_deep.view(np.uint8) | (wall_near.view(np.uint8) << 1) | ((~known).view(np.uint8) << 2)
 
 
 def _update_blocks(blocks: tuple[int, np.ndarray] | None, weights: np.ndarray,

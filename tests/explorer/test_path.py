@@ -234,8 +234,10 @@ def test_incremental_costmap_equals_a_build_from_scratch():
             continue
         inc = build_costmap(grid)
         _costmaps_equal(inc, build_costmap(grid, incremental=False))
-        # the block lattice is kept in step with the weights, never recomputed whole
+        # the block lattice and the sight codes are kept in step, never recomputed whole
         assert np.array_equal(inc.block_weights(4), block_min(inc.weights, 4))
+        scratch = build_costmap(grid, incremental=False)
+        assert np.array_equal(inc.sight_code, scratch.sight_code)
         if earlier is not None:
             assert earlier.blocked is not inc.blocked  # an earlier snapshot is never modified
         earlier = inc
