@@ -8,6 +8,7 @@ like an obstacle a few millimetres away.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -45,7 +46,8 @@ class Scan:
         if self.intensities.size == 0:
             object.__setattr__(self, "intensities", np.zeros_like(self.ranges))
 
-    @property
+    @cached_property
     def valid(self) -> np.ndarray:
-        """Mask of beams that returned a finite range inside the scanner's limits."""
+        """Mask of beams that returned a finite range inside the scanner's limits. Computed once: the
+        mission's cycle asked for it five times a scan (the arrays are never changed after the scan is made)."""
         return np.isfinite(self.ranges) & (self.ranges >= self.range_min) & (self.ranges <= self.range_max)
