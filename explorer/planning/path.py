@@ -794,8 +794,9 @@ def block_min(weights: np.ndarray, factor: int) -> np.ndarray:
 
 
 def _search(costmap: Costmap, start: tuple[int, int], goal: tuple[int, int], p: PlannerParams) -> np.ndarray | None:
-    """Planning cells (N, 2) of a cheapest path start -> goal, or None when there is none (module notes:
-    a block search, then a band search, then the full search only where the band failed)."""
+    """Planning cells (N, 2) of a cheapest path start -> goal, or None when there is none. One level on a
+    map of at most ``exact_search_cells``; beyond, a block search, then a band search around its route,
+    then the full search only where the band failed (module notes)."""
     f = p.coarse_factor
     if f == 0 or costmap.weights.size <= p.exact_search_cells:
         return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)
