@@ -26,6 +26,7 @@ from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
 from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
+from p3dx_driver.sim.raycast import compile_kernels
 from p3dx_driver.sim.footprint import Footprint
 from p3dx_driver.sim.world import World
 
@@ -43,6 +44,7 @@ class Site:
 
     def __init__(self, world: World, config: EmulatorConfig = EmulatorConfig(), *, now: float = 0.0,
                  walkers_yield: bool = True) -> None:
+        compile_kernels()  # before anything is served: not a stall in the first scan
         self._world = world
         self._t0 = now - world.time
         #: Walkers pause for the robot (see :data:`WALKER_YIELD_GAP_M`); off, they walk into it.

@@ -182,6 +182,16 @@ def _march(table: np.ndarray, width: int, height: int, px: np.ndarray, py: np.nd
                 break
 
 
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the caster's loop now, on a tiny field: an emulator serving in
+    real time calls this before it serves, since a first compile holds the interpreter for about 2 s, and
+    in one process with the robot's client that is a 2 s hole in the SIP stream (seen as a 1.95 s gap
+    between the first two scans of a ``--realtime`` run)."""
+    mask = np.zeros((4, 4), dtype=bool)
+    mask[0, :] = True
+    cast(RayField.from_mask(mask, 1.0, (0.0, 0.0)), np.array([[2.0, 2.0]]), np.array([-1.0, 1.0]), 3.0)
+
+
 def cast_reference(
     field: RayField,
     origins_xy: np.ndarray,
