@@ -31,7 +31,6 @@ from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
 from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
-from explorer.slack_gc import SlackCollector
 from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
@@ -211,8 +210,6 @@ class Mission:
         last_xy = (0.0, 0.0)
         in_contact = False
         arrival = _Arrival(self.localiser, cfg)
-        collector = SlackCollector()
-        collector.start()
         try:
             while True:
                 state = robot.read_state()
@@ -258,7 +255,6 @@ class Mission:
                     assert self.memory is not None
                     decision = select(self.grid, self.memory, pose, cfg.goal, self.step_params)
                     self.last_decision = decision
-                collector.after_cycle()  # a full collection, when due, in the slack: not in a command's way
                 total = time.perf_counter() - wall0 - (self._device_seconds() - device0)
                 self._record(rec, state, scan, new is not None, pose, self.last_decision, command, compute, total,
                              last_xy, in_contact)
@@ -277,7 +273,6 @@ class Mission:
         except ConnectionLost as exc:  # the driver gave up reconnecting: the robot's watchdog has stopped it
             rec.outcome, rec.reason = ("interrupted" if self._stop_requested else "link_lost"), str(exc)
         finally:
-            collector.stop()
             rec.safety_events = list(self.supervisor.events)
             rec.localisation = self.localiser.health()
             try:
