@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import math
 import signal
-from dataclasses import replace
 import sys
 from datetime import datetime
 from pathlib import Path
 
 import typer
 
-from explorer.bag import BagLogger
+from explorer.bag import BagLogger, GroundTruthFeed
 from explorer.mission import CycleInfo, Mission, MissionConfig
 from explorer.report import RunRecord, truth_in_map, write_report
 from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
@@ -171,10 +170,9 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
     interactive = sys.stdout.isatty()
     logger = BagLogger(bag_path, fmt=bag_format).open()  # type: ignore[arg-type]
     start_truth = site.robot.true_pose if site is not None else None
-    truth_seen = 0
+    truth_feed = GroundTruthFeed(logger, site.robot, start_truth) if site is not None else None
 
     def on_cycle(c: CycleInfo) -> None:
-        nonlocal truth_seen
         logger.sip(c.state)
         if c.new_scan and c.scan is not None:
             logger.scan(c.scan)
@@ -195,11 +193,8 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
             logger.map(c.stamp, mission.grid)
             m = mission.memory
             logger.nodes(c.stamp, open_nodes=m.open, visited=m.visited, deleted=m.deleted, target=m.target)
-        if site is not None:  # the emulator's truth is in its world; the bag's map frame is the start frame
-            for sample in site.robot.ground_truth[truth_seen:]:
-                x, y, yaw = between(start_truth, (sample.x, sample.y, sample.yaw))
-                logger.ground_truth(replace(sample, x=x, y=y, yaw=yaw))
-            truth_seen = len(site.robot.ground_truth)
+        if truth_feed is not None:  # the emulator's truth is in its world; the bag's map frame is the start frame
+            truth_feed.poses()
         line = (f"to goal {math.hypot(goal[0] - c.pose[0], goal[1] - c.pose[1]):6.2f} m | travelled {c.distance_m:6.2f} m"
                 f" | {c.elapsed_s:6.1f} s | waypoint "
                 + ("-" if d is None or d.waypoint is None else f"({d.waypoint[0]:.1f}, {d.waypoint[1]:.1f})"))
@@ -217,9 +212,8 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
         if robot.connected and not robot.lost:  # else there is no one to tell: the watchdog has stopped it
             robot.enable_motors(False)
         logger.map(robot.clock.now(), mission.grid)
-        for event in (site.robot.collision_events if site is not None else ()):
-            x, y, _ = between(start_truth, (event.x, event.y, 0.0))
-            logger.collision(replace(event, x=x, y=y))
+        if truth_feed is not None:
+            truth_feed.collisions()
     finally:
         signal.signal(signal.SIGINT, previous)
         logger.close()

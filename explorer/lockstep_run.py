@@ -30,12 +30,12 @@ import math
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from explorer.bag import BagLogger
+from explorer.bag import BagLogger, GroundTruthFeed
 from explorer.mapping.occupancy import MapperParams
 from explorer.mission import CycleInfo, Mission, MissionConfig, MissionResult
 from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
@@ -135,13 +135,12 @@ def oracle_prior(world_map: OccupancyMap, start: Pose2, resolution: float = Mapp
 
 # ----------------------------------------------------------------------------------------- flying
 class _Recorder:
-    """The mission's cycles into its bag; the truth goes in as the emulator produced it, moved into the
-    map frame (as ``p3dx-explore --emulator`` logs it)."""
+    """The mission's cycles into its bag, the truth with them (:class:`GroundTruthFeed`)."""
 
     def __init__(self, logger: BagLogger, robot: ArcosEmulator, start: Pose2) -> None:
-        self.logger, self.robot, self.start = logger, robot, start
+        self.logger, self.robot = logger, robot
+        self.truth = GroundTruthFeed(logger, robot, start)
         self.mission: Mission | None = None
-        self._truth_seen = 0
 
     def cycle(self, c: CycleInfo) -> None:
         assert self.mission is not None
@@ -151,29 +150,16 @@ class _Recorder:
         if est is not None:
             self.logger.fused_pose(est)
         self.logger.cmd_vel(c.stamp, c.command, c.policy_action)
-        self.truth()
-
-    def truth(self) -> None:
-        """``/ground_truth/odom``: every truth sample not yet logged."""
-        for sample in self.robot.ground_truth[self._truth_seen:]:
-            self._true_pose(sample)
-        self._truth_seen = len(self.robot.ground_truth)
-
-    def _true_pose(self, sample: TruthSample) -> None:
-        x, y, yaw = between(self.start, (sample.x, sample.y, sample.yaw))
-        self.logger.ground_truth(replace(sample, x=x, y=y, yaw=yaw))
+        self.truth.poses()
 
     def finish(self, stamp: float) -> None:
         """The truth of the last cycles and where the robot came to rest (it moves on after the last SIP,
         while it stops and the link closes), where every contact began, and the final map."""
         assert self.mission is not None
-        self.truth()
         r = self.robot
-        if not r.ground_truth or r.now > r.ground_truth[-1].t:
-            self._true_pose(TruthSample(r.now, *r.true_pose, *r.velocity, r.stalled))
-        for event in self.robot.collision_events:
-            x, y, _ = between(self.start, (event.x, event.y, 0.0))
-            self.logger.collision(replace(event, x=x, y=y))
+        self.truth.poses()
+        self.truth.resting_pose(TruthSample(r.now, *r.true_pose, *r.velocity, r.stalled))
+        self.truth.collisions()
         self.logger.map(stamp, self.mission.grid)
 
 
