@@ -133,6 +133,8 @@ class SafetyParams:
     wedge_progress_m: float = 0.05
     wedge_turn_rad: float = 0.3
     wedge_backoff_s: float = 2.0  # at creep_m_s: 0.2 m, enough for the nose to turn clear of a jamb
+    # A turn in place held up: the to and fro of the turn guard's creeps spans ~0.09 m, so less is no progress
+    turn_stall_progress_m: float = 0.15
     stuck_window_s: float = 40.0  # GDAE freeze_rate 400 iterations at 10 Hz
     stuck_std_m: float = 0.16  # GDAE stddev_threshold
     escape_s: float = 0.8  # GDAE: 8 steps
@@ -156,6 +158,15 @@ class SafetyEvent:
     rule: str
     policy_action: tuple[float, float]
     command: tuple[float, float]
+
+
+#: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
+#: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
+_ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
+#: Turns in place tried before the creep, in steps of 90 deg / this, either way.
+_ROOM_TURN_STEPS = 3
+#: Straight creeps tried after the turn (m; negative: backward).
+_ROOM_CREEPS_M = (0.1, 0.2, 0.3, -0.1, -0.2, -0.3)
 
 
 def scan_points_in_robot(scan: Scan, laser_mount: Pose2) -> np.ndarray:
@@ -376,9 +387,10 @@ class SafetySupervisor:
         self._turn_sign = 0.0
         self._creep_sign = 0.0
         self._manoeuvre: tuple[str, float, tuple[float, float]] | None = None  # rule, until, command
-        self._queued_turn: tuple[float, tuple[float, float]] | None = None
+        self._queued: list[tuple[str, float, tuple[float, float]]] = []  # rule, seconds, command: steps to come
         self._history: deque[tuple[float, float, float]] = deque()  # t, x, y relative to _ref
         self._progress: tuple[float, float, float, float] | None = None  # t, x, y, yaw of the last progress
+        self._turn_progress: tuple[float, float, float, float, float] | None = None  # t, x, y, yaw, sign
         self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
@@ -436,18 +448,17 @@ class SafetySupervisor:
             away = 1.0 if state.rear_bumpers and not state.front_bumpers else \
                 -1.0 if state.front_bumpers or self._last[0] >= 0 else 1.0
             self._manoeuvre = ("contact_backoff", t + p.contact_backoff_s, (away * p.contact_backoff_speed, 0.0))
-            self._queued_turn = (t + p.contact_backoff_s + p.contact_turn_s, (0.0, side * p.turn_speed))
+            self._queued = [("contact_turn", p.contact_turn_s, (0.0, side * p.turn_speed))]
             return "contact", self._manoeuvre[2]
         if self._manoeuvre is not None:
             rule, until, cmd = self._manoeuvre
             if t < until:
                 return rule, cmd
             self._manoeuvre = None
-            if rule == "contact_backoff" and self._queued_turn is not None:
-                until2, cmd2 = self._queued_turn
-                self._queued_turn = None
-                self._manoeuvre = ("contact_turn", until2, cmd2)
-                return "contact_turn", cmd2
+            if self._queued:
+                rule, seconds, cmd = self._queued.pop(0)
+                self._manoeuvre = (rule, t + seconds, cmd)
+                return rule, cmd
         v, w = float(action[0]), float(action[1])
         if self._wedged(t, v, pose):
             back = self._free(sweep, p.creep_m_s, 0.0, reverse=True)
@@ -460,6 +471,13 @@ class SafetySupervisor:
             self._manoeuvre = ("wedged", t + p.wedge_backoff_s, cmd)
             self._progress = None
             return "wedged", cmd
+        if self._turn_stalled(t, v, w, pose):
+            self._turn_progress = None
+            steps = self._make_room(sweep, w)
+            if steps:
+                (rule, seconds, cmd), self._queued = steps[0], steps[1:]
+                self._manoeuvre = (rule, t + seconds, cmd)
+                return rule, cmd
         if v > p.min_forward_m_s and self._free(sweep, v, w) + p.footprint.front < p.front_min_m:
             if self._turn_sign == 0.0:
                 self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
@@ -658,6 +676,61 @@ class SafetySupervisor:
             self._progress = (t, x, y, yaw)
             return False
         return t - last[0] >= p.wedge_s
+
+    def _turn_stalled(self, t: float, v: float, w: float, pose: Pose2) -> bool:
+        """Has the policy asked to turn in place one way for ``wedge_s`` while the robot has neither moved
+        ``turn_stall_progress_m`` nor got ``wedge_turn_rad`` further that way than it had been? The turn
+        guard lets such a turn run until a corner meets the band, then turns the robot back (the opposite
+        turn is the free one) or creeps it ahead and back, and the policy asks again: the heading or the
+        position swings to and fro with no net gain."""
+        p = self.p
+        x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+        sign = math.copysign(1.0, w)
+        last = self._turn_progress
+        asked = abs(v) <= p.min_forward_m_s and abs(w) >= p.min_turn_rad_s
+        if (not asked or last is None or last[4] != sign or math.hypot(x - last[1], y - last[2]) > p.turn_stall_progress_m
+                or sign * math.remainder(yaw - last[3], math.tau) > p.wedge_turn_rad):
+            self._turn_progress = (t, x, y, yaw, sign)
+            return False
+        return t - last[0] >= p.wedge_s
+
+    def _make_room(self, sweep: _Sweep, w: float) -> list[tuple[str, float, tuple[float, float]]]:
+        """Steps (rule, seconds, command) that free the turn toward the sign of ``w``: a turn in place of
+        up to 90 deg either way (as far as it is free), then a straight creep of 0.1-0.3 m ahead or back
+        (as far as that is free from the turned pose), chosen so that the asked turn is freest afterwards
+        (up to :data:`_ROOM_TO_TURN_RAD`), and with the least corner travel among equals; [] when no such
+        pair frees the asked turn by more than ``wedge_turn_rad``.
+
+        Why: a P3-DX nosed into a room's corner at an angle can neither turn (a rear corner meets one
+        wall, a front corner the other) nor creep straight; it must first turn parallel to a wall and
+        back off along it. Measured without it: two generalisation missions stood 370-400 s in such a
+        corner and ended unreachable with the building still open.
+        """
+        p = self.p
+        sign = math.copysign(1.0, w)
+        goal = _ROOM_TO_TURN_RAD
+
+        def sweep_of(points: np.ndarray) -> _Sweep:
+            return _Sweep(points.view(np.float64).reshape(-1, 2), p.footprint, p.clearance_m, p.arc_horizon_m)
+
+        now = min(sweep.free_turn(sign, goal, p.arc_step_m), goal)
+        best: tuple[float, float, list] | None = None
+        for k in range(-_ROOM_TURN_STEPS, _ROOM_TURN_STEPS + 1):
+            turn = k * (math.pi / 2) / _ROOM_TURN_STEPS
+            if k and sweep.free_turn(turn, abs(turn), p.arc_step_m) < abs(turn):
+                continue
+            turned = sweep.pc * np.exp(-1j * turn) if k else sweep.pc
+            turned_sweep = sweep_of(turned) if k else sweep
+            for d in _ROOM_CREEPS_M:
+                if self._free(turned_sweep, p.creep_m_s, 0.0, reverse=d < 0) < abs(d) + p.stop_margin_m:
+                    continue
+                score = min(sweep_of(turned - d).free_turn(sign, goal, p.arc_step_m), goal)
+                effort = abs(turn) * p.footprint.circumradius + abs(d)
+                if score > now + p.wedge_turn_rad and (best is None or (score, -effort) > (best[0], -best[1])):
+                    steps = [("make_room", abs(turn) / (0.5 * p.turn_speed), (0.0, math.copysign(0.5 * p.turn_speed, turn)))] \
+                        if k else []
+                    best = (score, effort, steps + [("make_room", abs(d) / p.creep_m_s, (math.copysign(p.creep_m_s, d), 0.0))])
+        return [] if best is None else best[2]
 
     def _stuck(self, t: float) -> bool:
         h = self._history

@@ -51,6 +51,7 @@ from functools import cached_property
 
 import numpy as np
 import pyastar2d
+from scipy import ndimage
 
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.errors import ConfigError
@@ -664,7 +665,14 @@ def is_free(costmap: Costmap, xy: np.ndarray) -> bool:
 
 def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray | None:
     """The planning cell ``(iy, ix)`` nearest to ``xy`` that is inside, not blocked, within ``radius``,
-    and reachable from ``xy`` in a straight line without crossing a wall (never the far side of one)."""
+    reachable from ``xy`` in a straight line without crossing a wall (never the far side of one), and
+    not in a pocket (:func:`_pockets`) when a cell that qualifies outside one exists.
+
+    Why pockets are passed over: a robot wedged between a pillar and a wall stands in the inflated
+    obstacles, where a free cell or two may be left enclosed by blocked ones. Snapped there, every plan
+    fails for the start's sake, not the targets': measured in a generalisation building, the robot stood
+    in such a 1-cell pocket and the mission ended unreachable with frontiers all around, 3 m from its goal.
+    """
     p = np.asarray(xy, dtype=np.float64)
     c = costmap.to_cell(p)
     r = int(math.ceil(radius / costmap.resolution))
@@ -677,16 +685,36 @@ def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray 
     cand, d2 = cand[ok], d2[ok]
     if len(cand) == 0:
         return None
-    if d2.min() == 0.0:
-        return cand[np.argmin(d2)]
-    order = np.argsort(d2, kind="stable")
-    cand = cand[order]
+    order = np.lexsort((d2, _pockets(costmap, c, r + _POCKET_MARGIN_CELLS, cand)))
+    cand, d2 = cand[order], d2[order]
+    if d2[0] == 0.0:
+        return cand[0]
     own = costmap.occupied.copy()
     if costmap.inside(c):
         own[c[0], c[1]] = False  # the robot's own block may hold a wall cell it is brushing
     reach = _segments_avoid(costmap, own, np.repeat(p[None], len(cand), axis=0), costmap.to_world(cand),
                             known_only=False)
     return cand[int(np.argmax(reach))] if reach.any() else None
+
+
+#: Cells beyond the snap radius that :func:`_pockets` looks at: a free region that reaches this far out
+#: of the snap disc is taken to lead on.
+_POCKET_MARGIN_CELLS = 3
+
+
+def _pockets(costmap: Costmap, centre: np.ndarray, half: int, cells: np.ndarray) -> np.ndarray:
+    """Bool per cell of ``cells`` (free, within ``half`` of ``centre``): it lies in a pocket, a group of
+    free planning cells (8-connected) that blocked cells enclose inside the square of half-side ``half``
+    around ``centre``. A group that reaches the square's edge (or the costmap's) may lead anywhere."""
+    h, w = costmap.blocked.shape
+    y0, x0 = max(int(centre[0]) - half, 0), max(int(centre[1]) - half, 0)
+    y1, x1 = min(int(centre[0]) + half + 1, h), min(int(centre[1]) + half + 1, w)
+    labels, _ = ndimage.label(~costmap.blocked[y0:y1, x0:x1], structure=_EIGHT)
+    edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    return ~np.isin(labels[cells[:, 0] - y0, cells[:, 1] - x0], edge)
+
+
+_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 def string_pull(costmap: Costmap, points: np.ndarray) -> np.ndarray:

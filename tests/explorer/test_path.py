@@ -6,7 +6,8 @@ import numpy as np
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import nearest_frontier
-from explorer.planning.path import PlannerParams, block_min, build_costmap, plan, segment_clear, segments_clear
+from explorer.planning.path import (PlannerParams, block_min, build_costmap, plan, segment_clear, segments_clear,
+                                    snap_to_free)
 
 
 def _room_with_door(door: float) -> OccupancyGrid:
@@ -312,3 +313,24 @@ def test_an_enclosed_target_is_refused_by_the_block_search():
     cm = build_costmap(grid, two)
     assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 1.75]), two) is None
     assert plan(cm, np.array([2.0, 1.0]), np.array([8.0, 4.0]), two) is not None
+
+
+def test_a_robot_standing_in_a_pocket_of_the_costmap_is_snapped_out_of_it():
+    """Clutter in a ring 0.3 m round the robot, open over 60 deg on one side: inflation leaves the robot's
+    own planning cell free but enclosed (a pocket, as beside a pillar it has squeezed past). Every plan
+    from it would fail, so the start is snapped through the opening to the free space beyond, and the
+    plan to the far corner of the room succeeds."""
+    grid = _room_with_door(1.0)
+    robot = np.array([2.55, 3.05])
+    iy, ix = np.mgrid[0:grid.log_odds.shape[0], 0:grid.log_odds.shape[1]]
+    centres = np.stack([grid.origin[0] + (ix + 0.5) * grid.resolution, grid.origin[1] + (iy + 0.5) * grid.resolution], -1)
+    rel = centres - robot
+    r, a = np.hypot(rel[..., 0], rel[..., 1]), np.arctan2(rel[..., 1], rel[..., 0])
+    grid.log_odds[(r >= 0.28) & (r <= 0.33) & (np.abs(a) > np.radians(30))] = 3.0
+    costmap = build_costmap(grid, PlannerParams())
+    c = costmap.to_cell(robot)
+    assert not costmap.blocked[c[0], c[1]]
+    assert costmap.blocked[c[0] - 1:c[0] + 2, c[1] - 1:c[1] + 2].sum() == 8  # a one-cell pocket
+    snapped = snap_to_free(costmap, robot, PlannerParams().snap_radius)
+    assert snapped is not None and costmap.to_world(snapped[None])[0][0] > robot[0] + 0.3  # out through the opening
+    assert plan(costmap, robot, np.array([0.5, 0.5])) is not None

@@ -4,7 +4,8 @@ the polygon footprint.
 
 1. A room whose only exits are 0.70 m doors, the goal outside it: reached, no contact.
 2. A goal around the end of a thin partition: reached.
-3. A turn in place with the rear corner 0.05 m from a wall: the supervisor keeps the corner off it.
+3. A turn in place with the rear corner 0.05 m from a wall: the supervisor keeps the corner off it; nosed
+   into a corner, it makes room and turns.
 4. A sealed room: unreachable, after bounded exploration.
 5. A goal inside a wall: unreachable, with the reason in the report.
 """
@@ -16,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from explorer.building_tasks import generalisation_world
 from explorer.lockstep_run import run_task
 from explorer.policy.onnx_policy import OnnxPolicy
 from explorer.safety import SafetySupervisor
@@ -101,13 +103,9 @@ def test_nearest_frontier_also_finds_the_way_round_the_partition(policy: OnnxPol
     assert rec["reached"], (rec["outcome"], rec["reason"])
 
 
-def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
-    """The wall is 0.05 m behind the rear face. Asked to turn in place, the robot would scrape it with a
-    rear corner (the emulator's polygon truth; a disc would miss it); through the supervisor it does not."""
-    grid = _walled(6.0, 3.0)
-    grid[:, _c(2.0):_c(2.05)] = OCCUPIED
-    world = _world(grid)
-    start = (2.05 + 0.301 + 0.05, 1.5, 0.0)
+def _ask_to_turn(world: World, start: tuple[float, float, float], w: float, seconds: float) -> tuple[Site, set, float]:
+    """A policy that only ever asks to turn in place at ``w``, through the supervisor, for ``seconds`` of
+    lockstep time: the emulated robot, the set of rules that fired, and the true net turn (rad)."""
     site = Site(world, EmulatorConfig(start_pose=start))
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
@@ -119,18 +117,44 @@ def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
     laser.start()
     rules = set()
     scan = None
+    turned, yaw = 0.0, start[2]
     t0 = clock.now()
-    while clock.now() - t0 < 8.0:
+    while clock.now() - t0 < seconds:
         state = robot.read_state()
         scan = laser.poll() or scan
-        command, event = supervisor.filter(clock.now(), (0.0, 1.0), state, scan, (state.x, state.y, state.yaw))
+        command, event = supervisor.filter(clock.now(), (0.0, w), state, scan, (state.x, state.y, state.yaw))
         if event is not None:
             rules.add(event.rule)
         robot.drive(*command)
+        turned += math.remainder(site.robot.true_pose[2] - yaw, math.tau)
+        yaw = site.robot.true_pose[2]
     robot.close()
     laser.close()
+    return site, rules, turned
+
+
+def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
+    """The wall is 0.05 m behind the rear face. Asked to turn in place, the robot would scrape it with a
+    rear corner (the emulator's polygon truth; a disc would miss it); through the supervisor it does not."""
+    grid = _walled(6.0, 3.0)
+    grid[:, _c(2.0):_c(2.05)] = OCCUPIED
+    site, rules, _ = _ask_to_turn(_world(grid), (2.05 + 0.301 + 0.05, 1.5, 0.0), 1.0, 8.0)
     assert site.robot.collisions == 0
     assert "turn_blocked" in rules
+
+
+@pytest.mark.parametrize("building, start", [("building_7000024", (18.667, 5.438, -0.33)),
+                                             ("building_7000028", (20.39, 17.26, -0.272))])
+def test_a_robot_nosed_into_a_corner_makes_room_and_turns(building: str, start: tuple[float, float, float]) -> None:
+    """Where two generalisation missions stood for 370-400 s: nosed into a room's corner at an angle,
+    asked to turn clockwise, the robot can neither turn (a rear corner meets one wall) nor creep (the
+    front meets the other). Without the make-room manoeuvre it swung to and fro and turned 0.3 rad net in
+    30 s; with it, it turns parallel to a wall, backs off along it, and turns on, untouched."""
+    world, _ = generalisation_world(building)
+    site, rules, turned = _ask_to_turn(world, start, -1.0, 30.0)
+    assert site.robot.collisions == 0
+    assert "make_room" in rules
+    assert turned < -2.0 * math.pi  # clockwise, more than a whole turn
 
 
 def sealed_room() -> World:
