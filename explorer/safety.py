@@ -133,8 +133,9 @@ class SafetyParams:
     wedge_progress_m: float = 0.05
     wedge_turn_rad: float = 0.3
     wedge_backoff_s: float = 2.0  # at creep_m_s: 0.2 m, enough for the nose to turn clear of a jamb
-    # A turn in place held up: the to and fro of the turn guard's creeps spans ~0.09 m, so less is no progress
-    turn_stall_progress_m: float = 0.15
+    # A turn held up: the to and fro of the turn guard's creeps and the envelope's straightened arcs spans
+    # up to 0.22 m (measured), so staying within this of where the clock started is no progress
+    turn_stall_progress_m: float = 0.3
     stuck_window_s: float = 40.0  # GDAE freeze_rate 400 iterations at 10 Hz
     stuck_std_m: float = 0.16  # GDAE stddev_threshold
     escape_s: float = 0.8  # GDAE: 8 steps
@@ -163,10 +164,25 @@ class SafetyEvent:
 #: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
 #: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
 _ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
-#: Turns in place tried before the creep, in steps of 90 deg / this, either way.
-_ROOM_TURN_STEPS = 3
-#: Straight creeps tried after the turn (m; negative: backward).
-_ROOM_CREEPS_M = (0.1, 0.2, 0.3, -0.1, -0.2, -0.3)
+#: The first of :meth:`SafetySupervisor._make_room`'s two moves, each (v m/s, w rad/s, seconds), at the
+#: supervisor's slow rates (0.1 m/s creep, 0.5 rad/s turn): none; turns in place of 30, 60, 90 deg either
+#: way; arcs ahead or back of radius 0.2 m (turning 30 or 60 deg) or 0.6 m (0.2 or 0.4 m of travel), either
+#: way: a wall along one side nearer than the rear corners swing is left only on an arc of 0.55 m or more.
+_ROOM_FIRST_MOVES: tuple[tuple[float, float, float] | None, ...] = (
+    (None,)
+    + tuple((0.0, s * 0.5, k * (math.pi / 6) / 0.5) for k in (1, 2, 3) for s in (1.0, -1.0))
+    + tuple((v, s * 0.5, k * (math.pi / 6) / 0.5) for k in (1, 2) for v in (0.1, -0.1) for s in (1.0, -1.0))
+    + tuple((v, s * 0.1 / 0.6, d / 0.1) for d in (0.2, 0.4) for v in (0.1, -0.1) for s in (1.0, -1.0)))
+#: The second move: none, or a straight creep of 0.1, 0.2 or 0.3 m ahead or back.
+_ROOM_SECOND_MOVES: tuple[tuple[float, float, float] | None, ...] = (
+    (None,) + tuple((v, 0.0, d / 0.1) for d in (0.1, 0.2, 0.3) for v in (0.1, -0.1)))
+
+
+def _move_effort(move: tuple[float, float, float], circumradius: float) -> float:
+    """How far (m) a move carries the body's farthest corner, about: its travel plus its turn at the
+    circumradius."""
+    v, w, seconds = move
+    return abs(v) * seconds + abs(w) * seconds * circumradius
 
 
 def scan_points_in_robot(scan: Scan, laser_mount: Pose2) -> np.ndarray:
@@ -678,16 +694,17 @@ class SafetySupervisor:
         return t - last[0] >= p.wedge_s
 
     def _turn_stalled(self, t: float, v: float, w: float, pose: Pose2) -> bool:
-        """Has the policy asked to turn in place one way for ``wedge_s`` while the robot has neither moved
-        ``turn_stall_progress_m`` nor got ``wedge_turn_rad`` further that way than it had been? The turn
-        guard lets such a turn run until a corner meets the band, then turns the robot back (the opposite
-        turn is the free one) or creeps it ahead and back, and the policy asks again: the heading or the
-        position swings to and fro with no net gain."""
+        """Has the policy asked to turn one way (in place or on an arc) for ``wedge_s`` while the robot has
+        neither got ``turn_stall_progress_m`` from where the clock started nor ``wedge_turn_rad`` further
+        that way than it had been? The turn guard lets such a turn run until a corner meets the band, then
+        turns the robot back (the opposite turn is the free one) or creeps it ahead and back, the envelope
+        straightens an arc it cannot stop on, and the policy asks again: the heading or the position swings
+        to and fro with no net gain."""
         p = self.p
         x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
         sign = math.copysign(1.0, w)
         last = self._turn_progress
-        asked = abs(v) <= p.min_forward_m_s and abs(w) >= p.min_turn_rad_s
+        asked = abs(w) >= p.min_turn_rad_s
         if (not asked or last is None or last[4] != sign or math.hypot(x - last[1], y - last[2]) > p.turn_stall_progress_m
                 or sign * math.remainder(yaw - last[3], math.tau) > p.wedge_turn_rad):
             self._turn_progress = (t, x, y, yaw, sign)
@@ -695,42 +712,58 @@ class SafetySupervisor:
         return t - last[0] >= p.wedge_s
 
     def _make_room(self, sweep: _Sweep, w: float) -> list[tuple[str, float, tuple[float, float]]]:
-        """Steps (rule, seconds, command) that free the turn toward the sign of ``w``: a turn in place of
-        up to 90 deg either way (as far as it is free), then a straight creep of 0.1-0.3 m ahead or back
-        (as far as that is free from the turned pose), chosen so that the asked turn is freest afterwards
-        (up to :data:`_ROOM_TO_TURN_RAD`), and with the least corner travel among equals; [] when no such
-        pair frees the asked turn by more than ``wedge_turn_rad``.
+        """Steps (rule, seconds, command) that free the turn toward the sign of ``w``: up to two slow
+        moves, each free of the band where it is made (:data:`_ROOM_FIRST_MOVES`, then
+        :data:`_ROOM_SECOND_MOVES`: turns in place, 0.1-0.2 m arcs, straight creeps ahead or back), chosen
+        so that the asked turn is freest afterwards (up to :data:`_ROOM_TO_TURN_RAD`), with the least
+        corner travel among equals; [] when no pair frees the asked turn by more than ``wedge_turn_rad``.
 
-        Why: a P3-DX nosed into a room's corner at an angle can neither turn (a rear corner meets one
-        wall, a front corner the other) nor creep straight; it must first turn parallel to a wall and
-        back off along it. Measured without it: two generalisation missions stood 370-400 s in such a
-        corner and ended unreachable with the building still open.
+        Why: a P3-DX nosed into a corner at an angle can neither turn (a rear corner meets one wall, a front
+        corner the other) nor creep straight; it must first turn parallel to a wall and back off along it,
+        or, with a wall along one side closer than its rear corners swing, arc away from it. Measured
+        without it: three generalisation missions stood 370-400 s in such corners, two ending unreachable
+        with the building still open, one timing out.
         """
         p = self.p
         sign = math.copysign(1.0, w)
         goal = _ROOM_TO_TURN_RAD
-
-        def sweep_of(points: np.ndarray) -> _Sweep:
-            return _Sweep(points.view(np.float64).reshape(-1, 2), p.footprint, p.clearance_m, p.arc_horizon_m)
-
         now = min(sweep.free_turn(sign, goal, p.arc_step_m), goal)
         best: tuple[float, float, list] | None = None
-        for k in range(-_ROOM_TURN_STEPS, _ROOM_TURN_STEPS + 1):
-            turn = k * (math.pi / 2) / _ROOM_TURN_STEPS
-            if k and sweep.free_turn(turn, abs(turn), p.arc_step_m) < abs(turn):
+        for first in _ROOM_FIRST_MOVES:
+            after_first = self._after_move(sweep, first)
+            if after_first is None:
                 continue
-            turned = sweep.pc * np.exp(-1j * turn) if k else sweep.pc
-            turned_sweep = sweep_of(turned) if k else sweep
-            for d in _ROOM_CREEPS_M:
-                if self._free(turned_sweep, p.creep_m_s, 0.0, reverse=d < 0) < abs(d) + p.stop_margin_m:
+            for second in _ROOM_SECOND_MOVES:
+                if first is None and second is None:
                     continue
-                score = min(sweep_of(turned - d).free_turn(sign, goal, p.arc_step_m), goal)
-                effort = abs(turn) * p.footprint.circumradius + abs(d)
+                after = self._after_move(after_first, second)
+                if after is None:
+                    continue
+                score = min(after.free_turn(sign, goal, p.arc_step_m), goal)
+                effort = sum(_move_effort(m, p.footprint.circumradius) for m in (first, second) if m is not None)
                 if score > now + p.wedge_turn_rad and (best is None or (score, -effort) > (best[0], -best[1])):
-                    steps = [("make_room", abs(turn) / (0.5 * p.turn_speed), (0.0, math.copysign(0.5 * p.turn_speed, turn)))] \
-                        if k else []
-                    best = (score, effort, steps + [("make_room", abs(d) / p.creep_m_s, (math.copysign(p.creep_m_s, d), 0.0))])
+                    best = (score, effort, [("make_room", m[2], (m[0], m[1])) for m in (first, second) if m is not None])
         return [] if best is None else best[2]
+
+    def _after_move(self, sweep: _Sweep, move: tuple[float, float, float] | None) -> _Sweep | None:
+        """The sweep as seen from where the constant command ``move`` (v, w, seconds) ends, or None when
+        the move itself would bring the body within the band (checked on its whole arc, like the
+        envelope's, plus ``stop_margin_m``). ``None`` as the move: the sweep itself."""
+        if move is None:
+            return sweep
+        p = self.p
+        v, w, seconds = move
+        turn, travel = w * seconds, abs(v) * seconds
+        if v == 0.0:
+            if sweep.free_turn(w, abs(turn), p.arc_step_m) < abs(turn):
+                return None
+            pos = 0.0j
+        else:
+            if self._free(sweep, abs(v), w if v > 0 else -w, reverse=v < 0) < travel + p.stop_margin_m:
+                return None
+            pos = complex(v * seconds) if w == 0.0 else (v / w) * complex(math.sin(turn), 1.0 - math.cos(turn))
+        moved = (sweep.pc - pos) * np.exp(-1j * turn)
+        return _Sweep(moved.view(np.float64).reshape(-1, 2), p.footprint, p.clearance_m, p.arc_horizon_m)
 
     def _stuck(self, t: float) -> bool:
         h = self._history

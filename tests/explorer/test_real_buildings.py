@@ -144,12 +144,14 @@ def test_the_supervisor_keeps_a_rear_corner_off_the_wall_in_a_turn() -> None:
 
 
 @pytest.mark.parametrize("building, start", [("building_7000024", (18.667, 5.438, -0.33)),
-                                             ("building_7000028", (20.39, 17.26, -0.272))])
+                                             ("building_7000028", (20.39, 17.26, -0.272)),
+                                             ("building_7000012", (17.85, 17.274, 3.067))])
 def test_a_robot_nosed_into_a_corner_makes_room_and_turns(building: str, start: tuple[float, float, float]) -> None:
-    """Where two generalisation missions stood for 370-400 s: nosed into a room's corner at an angle,
-    asked to turn clockwise, the robot can neither turn (a rear corner meets one wall) nor creep (the
-    front meets the other). Without the make-room manoeuvre it swung to and fro and turned 0.3 rad net in
-    30 s; with it, it turns parallel to a wall, backs off along it, and turns on, untouched."""
+    """Where three generalisation missions stood for 370-400 s: nosed into a room's corner at an angle,
+    or into a T with a wall 0.06 m beside the body, asked to turn clockwise, the robot can neither turn
+    (a rear corner meets one wall) nor creep (the front meets the other). Without the make-room manoeuvre
+    it swung to and fro and turned 0.3 rad net in 30 s; with it, it turns parallel to a wall and backs
+    off along it, or backs off on a wide arc, and turns on, untouched."""
     world, _ = generalisation_world(building)
     site, rules, turned = _ask_to_turn(world, start, -1.0, 30.0)
     assert site.robot.collisions == 0
