@@ -29,6 +29,12 @@ precedence (the first that fires decides; every override is reported with its re
    again and again for forward-left, stood 450 s of a 600 s mission, its command cycling between a
    small left turn the guard allowed and the right turn it substituted (two of the 40 generalisation
    buildings).
+   **Turn held up** (ours): the policy has asked to turn one way, in place or on an arc, for ``wedge_s``
+   while the robot has got neither ``turn_stall_progress_m`` from where the clock started nor
+   ``wedge_turn_rad`` further that way (the turn guard below swings it back and forth, or creeps it to
+   and fro): make room with up to two slow moves (a turn in place, an arc, a straight creep; each swept
+   free before it is chosen) that leave the asked turn freest. Measured without it: three
+   generalisation missions stood 370-400 s nosed into a corner or a T, two ending unreachable.
 6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
    turn if the front is blocked, for ``escape_s``.
