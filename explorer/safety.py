@@ -170,21 +170,30 @@ class SafetyEvent:
 #: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
 #: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
 _ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
-#: The first of :meth:`SafetySupervisor._make_room`'s two moves, each (v m/s, w rad/s, seconds), at the
-#: supervisor's slow rates (0.1 m/s creep, 0.5 rad/s turn): none; turns in place of 30, 60, 90 deg either
-#: way; arcs ahead or back of radius 0.2 m (turning 30 or 60 deg) or 0.6 m (0.2 or 0.4 m of travel), either
-#: way: a wall along one side nearer than the rear corners swing is left only on an arc of 0.55 m or more.
-_ROOM_FIRST_MOVES: tuple[tuple[float, float, float] | None, ...] = (
-    (None,)
-    + tuple((0.0, s * 0.5, k * (math.pi / 6) / 0.5) for k in (1, 2, 3) for s in (1.0, -1.0))
-    + tuple((v, s * 0.5, k * (math.pi / 6) / 0.5) for k in (1, 2) for v in (0.1, -0.1) for s in (1.0, -1.0))
-    + tuple((v, s * 0.1 / 0.6, d / 0.1) for d in (0.2, 0.4) for v in (0.1, -0.1) for s in (1.0, -1.0)))
-#: The second move: none, or a straight creep of 0.1, 0.2 or 0.3 m ahead or back.
-_ROOM_SECOND_MOVES: tuple[tuple[float, float, float] | None, ...] = (
-    (None,) + tuple((v, 0.0, d / 0.1) for d in (0.1, 0.2, 0.3) for v in (0.1, -0.1)))
+Move = tuple[float, float, float]  # a constant command held for a while: v (m/s), w (rad/s), seconds
 
 
-def _move_effort(move: tuple[float, float, float], circumradius: float) -> float:
+@functools.lru_cache(maxsize=8)
+def _room_moves(creep: float, turn: float) -> tuple[tuple[Move | None, ...], tuple[Move | None, ...]]:
+    """The first and the second of :meth:`SafetySupervisor._make_room`'s two moves, at the creep speed
+    ``creep`` (m/s) and the turn rate ``turn`` (rad/s).
+
+    First: none; turns in place of 30, 60, 90 deg either way; arcs ahead or back, either way, of radius
+    ``creep / turn`` (0.2 m at the defaults) turning 30 or 60 deg, or of radius 0.6 m over 0.2 or 0.4 m
+    (a wall along one side nearer than the rear corners swing is left only on an arc of 0.55 m or more).
+    Second: none, or a straight creep of 0.1, 0.2 or 0.3 m ahead or back.
+    """
+    first: tuple[Move | None, ...] = (
+        (None,)
+        + tuple((0.0, s * turn, k * (math.pi / 6) / turn) for k in (1, 2, 3) for s in (1.0, -1.0))
+        + tuple((v, s * turn, k * (math.pi / 6) / turn) for k in (1, 2) for v in (creep, -creep) for s in (1.0, -1.0))
+        + tuple((v, s * creep / 0.6, d / creep) for d in (0.2, 0.4) for v in (creep, -creep) for s in (1.0, -1.0)))
+    second: tuple[Move | None, ...] = (
+        (None,) + tuple((v, 0.0, d / creep) for d in (0.1, 0.2, 0.3) for v in (creep, -creep)))
+    return first, second
+
+
+def _move_effort(move: Move, circumradius: float) -> float:
     """How far (m) a move carries the body's farthest corner, about: its travel plus its turn at the
     circumradius."""
     v, w, seconds = move
@@ -711,7 +720,8 @@ class SafetySupervisor:
         sign = math.copysign(1.0, w)
         last = self._turn_progress
         asked = abs(w) >= p.min_turn_rad_s
-        if (not asked or last is None or last[4] != sign or math.hypot(x - last[1], y - last[2]) > p.turn_stall_progress_m
+        moved = last is not None and math.hypot(x - last[1], y - last[2]) > p.turn_stall_progress_m
+        if (not asked or last is None or last[4] != sign or moved
                 or sign * math.remainder(yaw - last[3], math.tau) > p.wedge_turn_rad):
             self._turn_progress = (t, x, y, yaw, sign)
             return False
@@ -719,8 +729,8 @@ class SafetySupervisor:
 
     def _make_room(self, sweep: _Sweep, w: float) -> list[tuple[str, float, tuple[float, float]]]:
         """Steps (rule, seconds, command) that free the turn toward the sign of ``w``: up to two slow
-        moves, each free of the band where it is made (:data:`_ROOM_FIRST_MOVES`, then
-        :data:`_ROOM_SECOND_MOVES`: turns in place, 0.1-0.2 m arcs, straight creeps ahead or back), chosen
+        moves at ``creep_m_s`` and half ``turn_speed``, each free of the band where it is made
+        (:func:`_room_moves`: turns in place and arcs, then straight creeps ahead or back), chosen
         so that the asked turn is freest afterwards (up to :data:`_ROOM_TO_TURN_RAD`), with the least
         corner travel among equals; [] when no pair frees the asked turn by more than ``wedge_turn_rad``.
 
@@ -735,11 +745,12 @@ class SafetySupervisor:
         goal = _ROOM_TO_TURN_RAD
         now = min(sweep.free_turn(sign, goal, p.arc_step_m), goal)
         best: tuple[float, float, list] | None = None
-        for first in _ROOM_FIRST_MOVES:
+        first_moves, second_moves = _room_moves(p.creep_m_s, 0.5 * p.turn_speed)
+        for first in first_moves:
             after_first = self._after_move(sweep, first)
             if after_first is None:
                 continue
-            for second in _ROOM_SECOND_MOVES:
+            for second in second_moves:
                 if first is None and second is None:
                     continue
                 after = self._after_move(after_first, second)
@@ -748,10 +759,11 @@ class SafetySupervisor:
                 score = min(after.free_turn(sign, goal, p.arc_step_m), goal)
                 effort = sum(_move_effort(m, p.footprint.circumradius) for m in (first, second) if m is not None)
                 if score > now + p.wedge_turn_rad and (best is None or (score, -effort) > (best[0], -best[1])):
-                    best = (score, effort, [("make_room", m[2], (m[0], m[1])) for m in (first, second) if m is not None])
+                    steps = [("make_room", m[2], (m[0], m[1])) for m in (first, second) if m is not None]
+                    best = (score, effort, steps)
         return [] if best is None else best[2]
 
-    def _after_move(self, sweep: _Sweep, move: tuple[float, float, float] | None) -> _Sweep | None:
+    def _after_move(self, sweep: _Sweep, move: Move | None) -> _Sweep | None:
         """The sweep as seen from where the constant command ``move`` (v, w, seconds) ends, or None when
         the move itself would bring the body within the band (checked on its whole arc, like the
         envelope's, plus ``stop_margin_m``). ``None`` as the move: the sweep itself."""

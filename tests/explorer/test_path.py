@@ -323,7 +323,8 @@ def test_a_robot_standing_in_a_pocket_of_the_costmap_is_snapped_out_of_it():
     grid = _room_with_door(1.0)
     robot = np.array([2.55, 3.05])
     iy, ix = np.mgrid[0:grid.log_odds.shape[0], 0:grid.log_odds.shape[1]]
-    centres = np.stack([grid.origin[0] + (ix + 0.5) * grid.resolution, grid.origin[1] + (iy + 0.5) * grid.resolution], -1)
+    res, (ox, oy) = grid.resolution, grid.origin
+    centres = np.stack([ox + (ix + 0.5) * res, oy + (iy + 0.5) * res], -1)
     rel = centres - robot
     r, a = np.hypot(rel[..., 0], rel[..., 1]), np.arctan2(rel[..., 1], rel[..., 0])
     grid.log_odds[(r >= 0.28) & (r <= 0.33) & (np.abs(a) > np.radians(30))] = 3.0
