@@ -191,7 +191,7 @@ def _contact_point(world: World, footprint: Footprint, pose: np.ndarray) -> Cont
     oy, ox = np.mgrid[-k:k + 1, -k:k + 1]
     cells = np.stack([oy.ravel(), ox.ravel()], axis=-1) + centre
     cells = cells[grid.in_bounds(cells)]
-    points = grid.cell_to_world(cells[world.field.occupied[cells[:, 0], cells[:, 1]]])  # the mask, not recomputed
+    points = grid.cell_to_world(cells[world.field.occupied[cells[:, 0], cells[:, 1]]])
     if world.people:
         points = np.concatenate([points, world.people_xy])
     if len(points) == 0:

@@ -130,11 +130,6 @@ class DistanceField:
         return cls(window, resolution, (origin_xy[0] + j0 * resolution, origin_xy[1] + i0 * resolution),
                    surface=surface)
 
-    def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distances (N,) and their gradients (N, 2) at points (N, 2); outside the window: inf, zero gradient."""
-        return _sample_all(self.distance, float(self.origin[0]), float(self.origin[1]), float(self.resolution),
-                           np.ascontiguousarray(xy, dtype=np.float64))
-
 
 @njit(cache=True, nogil=True)
 def _bilinear(d: np.ndarray, ox: float, oy: float, res: float, px: float, py: float) -> tuple[float, float, float]:
@@ -153,15 +148,6 @@ def _bilinear(d: np.ndarray, ox: float, oy: float, res: float, px: float, py: fl
     gx = ((1 - ay) * (d01 - d00) + ay * (d11 - d10)) / res
     gy = ((1 - ax) * (d10 - d00) + ax * (d11 - d01)) / res
     return value, gx, gy
-
-
-@njit(cache=True, nogil=True)
-def _sample_all(d: np.ndarray, ox: float, oy: float, res: float, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n = xy.shape[0]
-    value, grad = np.empty(n), np.empty((n, 2))
-    for k in range(n):
-        value[k], grad[k, 0], grad[k, 1] = _bilinear(d, ox, oy, res, xy[k, 0], xy[k, 1])
-    return value, grad
 
 
 @njit(cache=True, nogil=True)
@@ -220,7 +206,6 @@ def compile_kernels() -> None:
     control loop calls this before its first cycle, so that cycle does not pay the 0.1-2 s it takes."""
     d, q = np.zeros((2, 2)), np.zeros((1, 2))
     _normal_equations(d, 0.0, 0.0, 1.0, q, 0.0, 0.0, 0.0, 1.0)
-    _sample_all(d, 0.0, 0.0, 1.0, q)
 
 
 def scan_points(angles: np.ndarray, ranges: np.ndarray, range_min: float, range_max: float) -> np.ndarray:

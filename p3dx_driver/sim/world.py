@@ -301,8 +301,7 @@ def _occupied_near(grid: OccupancyMap, field: RayField, xy: np.ndarray,
     field does not prove clear: ``(near, point, centre)``, the indices of those points, and for every
     such cell the index into ``near`` of its point and the cell's centre (P, 2).
 
-    The field's mask, not ``grid.occupied_mask``: that one is recomputed over the whole map on every
-    access, which on a 100 m building cost more than the test itself."""
+    Cells are read from the field's own occupied mask, which is built once with the world."""
     res = grid.resolution
     cells = grid.world_to_cell(xy)
     inside = grid.in_bounds(cells)
