@@ -16,7 +16,8 @@ left only when a search finds none and leaves none untried.
 The frontier being pursued is kept while it is still a frontier the planner reaches (``prefer``), as
 Yamauchi's robot drives to its frontier until it gets there. Choosing afresh at every re-plan lets two
 frontiers at about the same distance take turns for ever: each leg driven towards one makes the other
-the nearer by path (path lengths are measured on the pulled path, A* minimises weighted costs), and the
+the nearer by path (path lengths are measured on the pulled path, A* minimises weighted costs; past the
+planner's pull horizon, 12 m, on the raw cells, which reads long), and the
 robot shuttles between them without reaching either (measured: a generated office, seed 2, 1400 such
 switches in 6000 cycles).
 """

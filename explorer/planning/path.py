@@ -21,7 +21,8 @@ the robot's own, off-lattice position.
 
 The search is ``pyastar2d`` (C++ A*, 8-connected). Its diagonal steps cost the same as straight ones, so
 raw paths may zig-zag; string pulling removes that, and path lengths are measured on the pulled polyline
-in metres.
+in metres, as far as it is pulled (``pull_horizon_m``): beyond it they include the raw cells' detour, up
+to an eighth longer than the pulled path (21.75 m against 19.31 m for a 20 m open-room path).
 
 Why the search is two-level. Unknown cells cost ``unknown_cost`` (2) but the heuristic counts 1 per
 cell, so A* toward a target beyond unknown space floods most of the map, and a target that cannot be
@@ -246,7 +247,8 @@ class Path:
     :ivar cells: world centres (N, 2) of the raw A* cells, start first.
     :ivar waypoints: world points (M, 2), string-pulled: start, corners, goal; every leg keeps
         ``clearance`` from occupied cells (a first leg from an off-lattice start excepted).
-    :ivar length: length of the waypoint polyline (m).
+    :ivar length: length of the waypoint polyline (m); past ``pull_horizon_m`` the polyline is the raw
+        cells, so the length of a long path is an over-estimate (module notes).
     """
 
     cells: np.ndarray
