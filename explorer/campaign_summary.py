@@ -190,16 +190,22 @@ def plot_spl(groups: dict, path: Path) -> None:
 
 # --------------------------------------------------------------------------------------------- path overlays
 def optimal_paths(world, tasks: list[dict]) -> list[np.ndarray | None]:  # type: ignore[no-untyped-def]
-    """Per task, the path (N, 2) our planner finds on the true map with every cell known, start to goal, or
-    None where it finds none. This is how :mod:`explorer.building_tasks` measures a task's ``optimal_m``
-    (the bundled dev tasks' ``optimal_m`` came from a finer any-angle planner: up to 10 per cent shorter)."""
+    """Per task, the path (N, 2) that measured its ``optimal_m``: the task's own ``path`` when it has one
+    (the bundled dev tasks' came from a finer any-angle planner; generated tasks store our planner's),
+    else the path our planner finds on the true map with every cell known, start to goal, as
+    :mod:`explorer.building_tasks` measures ``optimal_m``; None where it finds none."""
     from explorer.building_tasks import reference_planner, true_grid
     from explorer.planning.path import build_costmap, plan
 
-    params = reference_planner()
-    costmap = build_costmap(true_grid(world), params)
     out: list[np.ndarray | None] = []
+    costmap = params = None
     for task in tasks:
+        if "path" in task:
+            out.append(np.asarray(task["path"], dtype=float))
+            continue
+        if costmap is None:
+            params = reference_planner()
+            costmap = build_costmap(true_grid(world), params)
         goal = np.asarray(task["goal"], dtype=float)
         path = plan(costmap, np.asarray(task["start"], dtype=float), goal, params)
         if path is None:

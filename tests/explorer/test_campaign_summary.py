@@ -74,7 +74,7 @@ def test_the_optimal_path_is_the_tasks_optimal_length() -> None:
     """Our planner on the true map against the tasks file's optimal_m (a finer any-angle planner's, with a
     0.30 m disc against our 0.26 m, and our corners eased away from door jambs: within 10 per cent)."""
     world, tasks = load_world("dev", "simple_rooms")
-    paths = optimal_paths(world, tasks)
+    paths = optimal_paths(world, [{k: v for k, v in t.items() if k != "path"} for t in tasks])  # re-planned
     for task, path in zip(tasks, paths):
         assert path is not None
         assert np.allclose(path[0], task["start"]) and np.allclose(path[-1], task["goal"])
@@ -102,3 +102,12 @@ def test_compare_runs_names_every_difference() -> None:
     b = [dict(a[0], spl=0.5), record("dev", "cave", 2, "idle")]
     assert compare_runs(a, b) == ["dev|cave|0|idle|0|0: spl 0.8 != 0.5", "dev|cave|1|idle|0|0: only in the first",
                                   "dev|cave|2|idle|0|0: only in the second"]
+
+
+def test_a_task_that_stores_its_optimal_path_is_drawn_with_that_path() -> None:
+    """The overlay's dashed "optimal" line is the path that measured ``optimal_m`` (re-planning it gave
+    autolab task 2 a 16.7 m line beside its 15.2 m optimal length)."""
+    world, tasks = load_world("dev", "autolab")
+    for task, path in zip(tasks, optimal_paths(world, tasks)):
+        assert np.array_equal(path, np.asarray(task["path"], dtype=float))
+        assert abs(path_length(path) - task["optimal_m"]) < 0.01
