@@ -619,6 +619,18 @@ class SafetySupervisor:
         forward at (-v, -w) with ahead and behind swapped.
         """
         v, w = command
+        if abs(state.v) > self.p.min_forward_m_s and state.v * v < 0:
+            # A reversal asked while the robot still rolls the other way: it rolls on until the firmware
+            # has braked it, so that roll is judged first (its turn steered as for a stop), then the
+            # reversal itself. Measured: judged on the reversal alone, a reverse creep asked at 0.15 m/s
+            # ahead let the nose coast into a door jamb (building_7000035).
+            w = self._envelope_one_way((0.0, w), state, sweep)[1]
+        return self._envelope_one_way((v, w), state, sweep)
+
+    def _envelope_one_way(self, command: tuple[float, float], state: RobotState,
+                          sweep: _Sweep) -> tuple[float, float]:
+        """:meth:`_envelope` for one direction of travel: the command's, or the robot's for a stop."""
+        v, w = command
         sign = 1.0 if v > 0 or (v == 0 and state.v >= 0) else -1.0
         moving = max(sign * v, sign * state.v)
         if moving <= 0:

@@ -46,7 +46,7 @@ import numpy as np
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import Frontier, FrontierParams, FrontierSearch, search_frontiers
-from explorer.planning.idle import IdleParams, idle_scores
+from explorer.planning.idle import IdleParams, distance_term, idle_scores
 from explorer.planning.nodes import MAX_SECOND_LOOKS, NodeMemory, Signature
 from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
                                     segments_clear, snap_to_free)
@@ -251,16 +251,32 @@ def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy:
 
 def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robot: np.ndarray,
                  goal_xy: np.ndarray, aim: np.ndarray | None, p: StepParams, signature: Signature) -> Decision:
+    """IDLE's best candidate, the goal among them while it is not suspended.
+
+    The goal, once planned to, is scored with its path length for distance instead of the straight line
+    (:func:`_routed_goal_score`), and the candidates are ranked again with that score.
+    """
+    scoring = p.idle if p.strategy == "idle" else replace(p.idle, map_term=False)
+    goal_route: tuple[tuple[np.ndarray, np.ndarray | None], float] | None = None  # route, its score
     for _ in range(p.max_plan_attempts):
         nodes = memory.candidates()
         if len(nodes) == 0 and memory.goal_suspended:
             return _idle_fallback(costmap, memory, robot, goal_xy, p, signature)
         cands = nodes if memory.goal_suspended else np.concatenate([nodes, goal_xy[None]])
-        scoring = p.idle if p.strategy == "idle" else replace(p.idle, map_term=False)
-        i = int(np.argmin(idle_scores(cands, robot, goal_xy, grid, scoring)))
+        scores = idle_scores(cands, robot, goal_xy, grid, scoring)
+        if goal_route is not None and not memory.goal_suspended:
+            scores[-1] = goal_route[1]
+        i = int(np.argmin(scores))
         is_goal = not memory.goal_suspended and i == len(cands) - 1
         target = cands[i].copy()
-        route = _route(costmap, robot, aim if is_goal and aim is not None else target, p)
+        if is_goal and goal_route is not None:
+            route = goal_route[0]
+        else:
+            route = _route(costmap, robot, aim if is_goal and aim is not None else target, p)
+        if is_goal and route is not None and goal_route is None and route[1] is not None:
+            goal_route = route, _routed_goal_score(scores[-1], robot, goal_xy, route[1], scoring)
+            if len(nodes) and goal_route[1] > float(scores[:-1].min()):
+                continue  # by its path the goal is farther than a node: rank again
         if route is None:
             if is_goal:
                 memory.suspend_goal(signature(goal_xy[None])[0])
@@ -273,6 +289,22 @@ def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robo
     if memory.exhausted():
         return _idle_fallback(costmap, memory, robot, goal_xy, p, signature)
     return Decision(Outcome.SEARCHING, target=None, reason="no plan to the best candidates yet")
+
+
+def _routed_goal_score(straight_score: float, robot: np.ndarray, goal_xy: np.ndarray, path: np.ndarray,
+                       params: IdleParams) -> float:
+    """The goal's IDLE score with the planned ``path``'s length in place of the straight-line distance.
+
+    Why: IDLE measures every candidate in a straight line, but the goal, once out of sight, is reached
+    by the path. Where a wall lies between, the line shrinks as the robot drives toward the wall and
+    grows as it follows the path round, so a node and the goal took turns winning (measured:
+    hospital_narrow task 2, a POI by a door too tight to pass and a goal 16 m round by the corridor, the
+    robot circling its start room for 600 s, even on the true map). A node's own line to the goal stays
+    optimistic: that is what makes IDLE explore.
+    """
+    straight = float(np.hypot(*(goal_xy - robot)))
+    length = float(np.sum(np.hypot(*np.diff(np.asarray(path, dtype=np.float64), axis=0).T)))
+    return straight_score - float(distance_term(straight, params)) + float(distance_term(max(length, straight), params))
 
 
 def _idle_fallback(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, goal_xy: np.ndarray,

@@ -3,7 +3,8 @@ their bytes, the shipped policy, the supervisor, the global layer), judged on th
 the polygon footprint.
 
 1. A room whose only exits are 0.70 m doors, the goal outside it: reached, no contact.
-2. A goal around the end of a thin partition: reached.
+2. A goal around the end of a thin partition: reached; a goal round by a corridor, with a node by a door
+   too tight to pass on the straight line to it, reached by the corridor without circling.
 3. A turn in place with the rear corner 0.05 m from a wall: the supervisor keeps the corner off it; nosed
    into a corner, it makes room and turns.
 4. A sealed room: unreachable, after bounded exploration.
@@ -18,6 +19,7 @@ import numpy as np
 import pytest
 
 from explorer.building_tasks import generalisation_world
+from explorer.campaign import load_world
 from explorer.lockstep_run import run_task
 from explorer.policy.onnx_policy import OnnxPolicy
 from explorer.safety import SafetySupervisor
@@ -101,6 +103,18 @@ def test_a_goal_round_the_end_of_a_thin_partition(policy: OnnxPolicy) -> None:
 def test_nearest_frontier_also_finds_the_way_round_the_partition(policy: OnnxPolicy) -> None:
     rec = run_task(partition_hall(), _task((2.5, 1.5, 0.0), (5.5, 1.5), 8.6), "nf", policy, time_limit_s=240.0)
     assert rec["reached"], (rec["outcome"], rec["reason"])
+
+
+def test_a_goal_round_by_the_corridor_is_not_traded_for_a_node_by_a_tight_door(policy: OnnxPolicy) -> None:
+    """hospital_narrow task 2: the goal is 9.4 m away in a line but 16.3 m round by the corridor; a POI
+    lies by a door frame too tight to pass, on the line to the goal. Scored in a line, the goal and the
+    POI took turns winning as the robot drove toward one and then the other: 130 m and 328 s to reach
+    it, and on the true map a time-out."""
+    world, tasks = load_world("dev", "hospital_narrow")
+    task = next(t for t in tasks if t["id"] == 2)
+    rec = run_task(world, task, "idle", policy, time_limit_s=200.0)
+    assert rec["reached"], (rec["outcome"], rec["reason"], rec["truth_to_goal_m"])
+    assert rec["path_m"] < 2.0 * task["optimal_m"] and rec["collisions"] == 0
 
 
 def _ask_to_turn(world: World, start: tuple[float, float, float], w: float, seconds: float) -> tuple[Site, set, float]:

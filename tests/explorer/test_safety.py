@@ -455,3 +455,23 @@ def test_a_blocked_turn_is_slowed_to_what_stops_in_the_free_angle() -> None:
     assert ev.rule == "turn_blocked" and cmd[0] == 0.0 and p.min_turn_rad_s <= cmd[1] < 1.0
     rate = cmd[1]
     assert rate * p.turn_window_s + rate * rate / (2 * p.rot_accel_rad_s2) <= free + 1e-9
+
+
+def test_a_reversal_asked_while_still_rolling_ahead_is_judged_on_the_arc_ahead() -> None:
+    """The robot rolls straight ahead at 0.25 m/s with a jamb ahead on its left; the policy asks to back off
+    turning right. The firmware brakes it through some 0.18 m ahead first, so that roll is what the
+    envelope judges (measured: judged on the free room behind alone, the reverse creep let the nose
+    coast into a door jamb in a generalisation building). The turn is steered onto an arc ahead that
+    stays free longer, the reverse speed is left to brake."""
+    p = SafetyParams(**FAST)
+    scan = segment_scan([((0.45, 0.05), (0.45, 1.0))])
+    pts = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
+    cmd, ev = SafetySupervisor(p).filter(0.0, (-0.1, -0.5), _state(v=0.25), scan, (0, 0, 0))
+
+    def free_ahead(w: float) -> float:
+        return free_arc_length(pts, 0.25, w, p.footprint, p.clearance_m, p.arc_horizon_m, p.arc_step_m,
+                               p.arc_max_turn_rad)
+
+    assert _stop_distance(p, 0.25) > free_ahead(-0.5) - p.stop_margin_m  # the asked turn rolls into the jamb
+    assert ev is not None and ev.rule == "braking_envelope"
+    assert cmd[0] == -0.1 and free_ahead(cmd[1]) > free_ahead(-0.5)
