@@ -77,6 +77,11 @@ class NodeParams:
         turn, so a robot with a 180 deg scanner that starts facing a wall has seen behind it first.
     :ivar look_around_travel: ... or it has travelled this far (m). Ours: 1 m; by then it has seen
         beyond its start.
+    :ivar confirm_unreachable_cycles: an "unreachable" verdict must hold this many cycles, the robot
+        turning in place and looking, before the mission ends on it. Ours: 150 (15 s at 10 Hz): a walking
+        person mapped across a door closes it until the scans see through the door again (measured: a
+        generalisation mission ended unreachable 23 s in, standing in the door it needed, closed by cells
+        the true map has free).
     """
 
     node_vicinity: float = 2.5
@@ -98,11 +103,14 @@ class NodeParams:
     max_plan_failures: int = 3
     look_around_turn: float = 2.0 * math.pi
     look_around_travel: float = 1.0
+    confirm_unreachable_cycles: int = 150
 
     def __post_init__(self) -> None:
         if min(self.trail_period, self.max_open, self.max_visited, self.max_deleted,
                self.no_progress_cycles, self.reselect_period, self.max_plan_failures) < 1:
             raise ConfigError("periods, counts and caps must be >= 1")
+        if self.confirm_unreachable_cycles < 0:
+            raise ConfigError("confirm_unreachable_cycles must be >= 0 (0: a verdict ends the mission at once)")
         if min(self.retry_radius, self.look_around_turn, self.look_around_travel) < 0:
             raise ConfigError("retry_radius and the look-around thresholds must be >= 0")
 
@@ -222,6 +230,8 @@ class NodeMemory:
     :ivar field_of_view: the widest scan seen (rad).
     :ivar second_looks: how many times a frontier given up earlier was pursued again because no other
         was left (see :data:`MAX_SECOND_LOOKS`).
+    :ivar unreachable_since: the cycle at which the verdict "unreachable" was first given since the last
+        target, or None (see :meth:`confirm_unreachable`).
     """
 
     goal: np.ndarray
@@ -250,6 +260,7 @@ class NodeMemory:
     travelled: float = 0.0
     field_of_view: float = 0.0
     second_looks: int = 0
+    unreachable_since: int | None = None
 
     @classmethod
     def start(cls, goal: tuple[float, float], start_pose: tuple[float, float, float],
@@ -366,6 +377,13 @@ class NodeMemory:
         p = self.params
         return self.turned + self.field_of_view >= p.look_around_turn or self.travelled >= p.look_around_travel
 
+    def confirm_unreachable(self) -> bool:
+        """Whether an "unreachable" verdict, given again now, has held ``confirm_unreachable_cycles``
+        since it was first given (the clock starts at the first call; :meth:`select` stops it)."""
+        if self.unreachable_since is None:
+            self.unreachable_since = self.cycle
+        return self.cycle - self.unreachable_since >= self.params.confirm_unreachable_cycles
+
     # ------------------------------------------------------------------ removal
     def delete_near_hits(self, hits: np.ndarray, robot_xy: np.ndarray) -> bool:
         """Delete open nodes within ``delete_range`` of a laser hit closer than ``hit_check_range``.
@@ -409,6 +427,7 @@ class NodeMemory:
         """Pursue ``target`` from now on. Re-selecting the same target keeps its progress record, so a
         periodic re-selection cannot hide a target the robot never gets closer to."""
         new = np.asarray(target, dtype=np.float64).copy()
+        self.unreachable_since = None
         same = self.target is not None and np.array_equal(new, self.target) and is_goal == self.target_is_goal
         self.target, self.target_is_goal, self.since_selection = new, is_goal, 0
         if not same:

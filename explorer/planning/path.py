@@ -47,7 +47,7 @@ to a build from scratch.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -697,6 +697,39 @@ def snap_to_free(costmap: Costmap, xy: np.ndarray, radius: float) -> np.ndarray 
     reach = _segments_avoid(costmap, own, np.repeat(p[None], len(cand), axis=0), costmap.to_world(cand),
                             known_only=False)
     return cand[int(np.argmax(reach))] if reach.any() else None
+
+
+def with_robot_spot_free(costmap: Costmap, xy: np.ndarray, radius: float, tight_cost: float) -> Costmap:
+    """``costmap`` with the planning cells whose centres lie within ``radius`` of the robot at ``xy``
+    unblocked, save those holding a wall cell; the same costmap when the robot's own cell is free.
+
+    Why: where the robot stands it fits, whatever the inflation says. A 0.65 m door at an angle to the
+    grid is closed on the 0.1 m lattice (its wall cells' centres lie up to half a cell diagonal inside the
+    true walls), and a robot the policy has driven into such a door stands in blocked cells. Snapped to
+    the nearer side, every frontier beyond the door failed to plan: measured, a generalisation mission
+    ended unreachable 23 s in, standing in the door to the corridor it needed (building_7000029). The
+    freed cells are tight (``tight_cost`` extra), so no path is drawn through them for its own sake.
+    """
+    c = costmap.to_cell(np.asarray(xy, dtype=np.float64))
+    if not costmap.inside(c) or not costmap.blocked[c[0], c[1]]:
+        return costmap
+    r = int(math.ceil(radius / costmap.resolution))
+    h, w = costmap.blocked.shape
+    y0, y1, x0, x1 = max(c[0] - r, 0), min(c[0] + r + 1, h), max(c[1] - r, 0), min(c[1] + r + 1, w)
+    iy, ix = np.mgrid[y0:y1, x0:x1]
+    centres = costmap.to_world(np.stack([iy, ix], axis=-1))
+    near = np.hypot(centres[..., 0] - xy[0], centres[..., 1] - xy[1]) <= radius
+    freed = near & costmap.blocked[y0:y1, x0:x1] & ~costmap.occupied[y0:y1, x0:x1]
+    if not freed.any():
+        return costmap
+    blocked, weights = costmap.blocked.copy(), costmap.weights.copy()
+    blocked[y0:y1, x0:x1] &= ~freed
+    cost = np.where(costmap.known[y0:y1, x0:x1], 1.0 + tight_cost, costmap.unknown_cost).astype(np.float32)
+    weights[y0:y1, x0:x1] = np.where(freed, cost, weights[y0:y1, x0:x1])
+    freed_map = replace(costmap, blocked=blocked, weights=weights, blocks=None)
+    if "sight_code" in costmap.__dict__:  # walls and knowledge unchanged: so is the sight code
+        freed_map.__dict__["sight_code"] = costmap.sight_code
+    return freed_map
 
 
 #: Cells beyond the snap radius that :func:`_pockets` looks at: a free region that reaches this far out

@@ -32,8 +32,10 @@ Unreachable only when it is true. A plan that fails on a map still being built p
 * A frontier search that ran out of A* calls before finding a reachable frontier leaves the rest for the
   next selection (:attr:`Outcome.SEARCHING`), it is not the end.
 * Nothing ends before the robot has looked around (the first selection never does, nor any before its
-  scans have swept a full turn or it drove off its start), and nothing is judged while the robot stands
-  where the planner cannot place it: it turns in place and looks instead.
+  scans have swept a full turn or it drove off its start), nor on a verdict that has not held for
+  15 s of turning and looking (a person mapped across a door closes it for a while), and nothing is
+  judged while the robot stands where the planner cannot place it: it turns in place and looks instead.
+  Where the robot stands counts as free to the planner (:func:`with_robot_spot_free`): it fits there.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ from explorer.planning.frontier import Frontier, FrontierParams, FrontierSearch,
 from explorer.planning.idle import IdleParams, distance_term, idle_scores
 from explorer.planning.nodes import MAX_SECOND_LOOKS, NodeMemory, Signature
 from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
-                                    segments_clear, snap_to_free)
+                                    segments_clear, snap_to_free, with_robot_spot_free)
 from explorer.planning.poi import PoiParams, extract_pois, laser_pose_in_map, to_map_frame
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.scan import Scan
@@ -188,7 +190,9 @@ def select(grid: OccupancyGrid, memory: NodeMemory, pose: Pose2D, goal: tuple[fl
 
     Never :attr:`Outcome.GOAL_UNREACHABLE` at the first selection of a mission, nor before the robot has
     looked around (:meth:`NodeMemory.looked_around`): a robot that starts facing a wall has seen too
-    little to say. It gets :attr:`Outcome.SEARCHING` instead, which turns it in place.
+    little to say. It gets :attr:`Outcome.SEARCHING` instead, which turns it in place; and so it does
+    while a verdict is being confirmed (:meth:`NodeMemory.confirm_unreachable`): the verdict must hold
+    for a while of turning and looking, with no target found in between.
     """
     p = params if params is not None else StepParams()
     goal_xy = np.asarray(goal, dtype=np.float64)
@@ -199,6 +203,8 @@ def select(grid: OccupancyGrid, memory: NodeMemory, pose: Pose2D, goal: tuple[fl
     decision = _select(grid, memory, np.array(pose[:2], dtype=np.float64), goal_xy, p)
     if decision.outcome is Outcome.GOAL_UNREACHABLE and (first or not memory.looked_around()):
         return Decision(Outcome.SEARCHING, target=None, reason=f"looking around first ({decision.reason})")
+    if decision.outcome is Outcome.GOAL_UNREACHABLE and not memory.confirm_unreachable():
+        return Decision(Outcome.SEARCHING, target=None, reason=f"confirming ({decision.reason})")
     return decision
 
 
@@ -244,9 +250,12 @@ def _select(grid: OccupancyGrid, memory: NodeMemory, robot: np.ndarray, goal_xy:
     if snap_to_free(costmap, robot, p.planner.snap_radius) is None:
         # Every plan would fail for the robot's own sake: that says nothing about the targets.
         return Decision(Outcome.SEARCHING, target=None, reason="robot off the planning grid")
+    # Plans start where the robot stands, which it fits (the signatures stay on the map's own costmap,
+    # so the robot moving about wakes no parked target).
+    planning = with_robot_spot_free(costmap, robot, p.planner.robot_radius, p.planner.tight_cost)
     if p.strategy in ("idle", "idle_nomap"):
-        return _select_idle(grid, costmap, memory, robot, goal_xy, aim, p, signature)
-    return _select_frontier(costmap, memory, robot, goal_xy, aim, p, signature)
+        return _select_idle(grid, planning, memory, robot, goal_xy, aim, p, signature)
+    return _select_frontier(planning, memory, robot, goal_xy, aim, p, signature)
 
 
 def _select_idle(grid: OccupancyGrid, costmap: Costmap, memory: NodeMemory, robot: np.ndarray,

@@ -7,7 +7,7 @@ import numpy as np
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import nearest_frontier
 from explorer.planning.path import (PlannerParams, block_min, build_costmap, plan, segment_clear, segments_clear,
-                                    snap_to_free)
+                                    snap_to_free, with_robot_spot_free)
 
 
 def _room_with_door(door: float) -> OccupancyGrid:
@@ -335,3 +335,22 @@ def test_a_robot_standing_in_a_pocket_of_the_costmap_is_snapped_out_of_it():
     snapped = snap_to_free(costmap, robot, PlannerParams().snap_radius)
     assert snapped is not None and costmap.to_world(snapped[None])[0][0] > robot[0] + 0.3  # out through the opening
     assert plan(costmap, robot, np.array([0.5, 0.5])) is not None
+
+
+def test_where_the_robot_stands_is_free_to_plans_from_there():
+    """A 0.45 m door is closed on the costmap (its jambs' cell centres are 0.5 m apart, under twice the
+    0.26 m radius), but a robot standing in it fits there: with its spot freed, it plans to either side,
+    as it could not before; a robot on free ground gets the costmap back unchanged."""
+    grid = _room_with_door(0.45)
+    p = PlannerParams()
+    base = build_costmap(grid, p)
+    robot = np.array([5.05, 3.225])
+    c = base.to_cell(robot)
+    assert base.blocked[c[0], c[1]]
+    sides = (np.array([2.0, 1.0]), np.array([8.0, 1.0]))
+    assert not all(plan(base, robot, side, p) is not None for side in sides)
+    freed = with_robot_spot_free(base, robot, p.robot_radius, p.tight_cost)
+    assert all(plan(freed, robot, side, p) is not None for side in sides)
+    assert not (freed.blocked & ~base.blocked).any()  # it only unblocks
+    assert not (base.occupied & ~freed.blocked).any()  # never a cell holding a wall
+    assert with_robot_spot_free(base, np.array([2.0, 1.0]), p.robot_radius, p.tight_cost) is base

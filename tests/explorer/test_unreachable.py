@@ -14,7 +14,7 @@ import pytest
 
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import FrontierParams
-from explorer.planning.nodes import NodeMemory
+from explorer.planning.nodes import NodeMemory, NodeParams
 from explorer.planning.step import Outcome, StepParams, observe, select, step
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, UNKNOWN, OccupancyMap
@@ -53,9 +53,11 @@ def _set(grid: OccupancyGrid, rect: tuple[float, float, float, float], value: in
     grid.mark_dirty((y0, y1, x0, x1))
 
 
-def _memory(goal: tuple[float, float], open_nodes=()) -> NodeMemory:
-    """Memory with just these open nodes, of a robot that has looked around already."""
-    m = NodeMemory(goal=np.asarray(goal, dtype=np.float64), open=np.array(open_nodes, dtype=np.float64).reshape(-1, 2))
+def _memory(goal: tuple[float, float], open_nodes=(), confirm_cycles: int = 0) -> NodeMemory:
+    """Memory with just these open nodes, of a robot that has looked around already; by default a verdict
+    is taken at once (its confirmation is tested on its own)."""
+    m = NodeMemory(goal=np.asarray(goal, dtype=np.float64), open=np.array(open_nodes, dtype=np.float64).reshape(-1, 2),
+                   params=NodeParams(confirm_unreachable_cycles=confirm_cycles))
     m.turned = 2.0 * math.pi
     return m
 
@@ -109,6 +111,22 @@ def test_a_poi_the_map_keeps_changing_near_but_never_reached_is_given_up_after_t
             _set(grid, (4.8 + 0.2 * k, 0.5, 5.0 + 0.2 * k, 0.7), OCCUPIED)  # a change within 3 m of it
         select(grid, memory, (2.0, 3.0, 0.0), FAR_GOAL)
     assert len(memory.open) == 0 and np.allclose(memory.deleted, [[7.5, 3.0]])
+
+
+def test_an_unreachable_verdict_ends_the_mission_only_once_it_has_held_for_a_while():
+    """The verdict must hold ``confirm_unreachable_cycles`` of looking; a target found in between (a
+    person mapped across a door walked on) starts the clock again."""
+    grid = _room_with_box()
+    goal = (7.5, 3.0)  # inside the sealed box
+    memory = _memory(goal, confirm_cycles=150)
+    assert select(grid, memory, (2.0, 3.0, 0.0), goal).reason.startswith("looking around first")
+    outcomes = []
+    for _ in range(3):
+        memory.cycle += 100
+        outcomes.append(select(grid, memory, (2.0, 3.0, 0.0), goal).outcome)
+    assert outcomes == [Outcome.SEARCHING, Outcome.SEARCHING, Outcome.GOAL_UNREACHABLE]
+    memory.select(np.array([3.0, 3.0]), is_goal=False, robot_xy=np.array([2.0, 3.0]))
+    assert select(grid, memory, (2.0, 3.0, 0.0), goal).outcome is Outcome.SEARCHING
 
 
 # ---------------------------------------------------------------------- the suspended goal comes back
