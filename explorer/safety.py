@@ -20,7 +20,9 @@ precedence (the first that fires decides; every override is reported with its re
    reached either way, SPL 0.74 against 0.755, in half the wall time.
 4. **Braking envelope** (ours): forward speed is capped so that the robot's footprint plus ``clearance_m``
    can stop ``stop_margin_m`` short of the first return on its arc, with one ``latency_s`` of reaction and
-   braking at ``brake_m_s2``.
+   braking at ``brake_m_s2``. A reversal asked while the robot still rolls the other way is judged on that
+   roll first (its turn steered as for a stop), then on the reversal: measured, judged on the reversal
+   alone, a reverse creep asked at 0.15 m/s ahead let the nose coast into a door jamb.
 5. **Wedged** (ours): the policy has asked to move forward for ``wedge_s`` while the robot has neither
    moved ``wedge_progress_m`` nor turned ``wedge_turn_rad`` (the envelope holds it and the turn guard
    refuses the turn the policy wants): back straight off at ``creep_m_s`` for ``wedge_backoff_s``, on the
