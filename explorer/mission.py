@@ -30,7 +30,7 @@ from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
-from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor
+from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor, scan_points_in_robot
 from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
@@ -38,6 +38,10 @@ from p3dx_driver.robot import P3dxRobot, RobotState
 from p3dx_driver.sim.map_file import OccupancyMap
 
 log = logging.getLogger(__name__)
+
+#: A return counts as a mover only if every cell this near it (m) is long seen free: two cells, so a wall
+#: seen a localisation error off (up to ~0.1 m, measured in realistic runs) is never taken for one.
+MOVER_WALL_GAP_M = 0.1
 
 Pose2 = tuple[float, float, float]
 
@@ -245,7 +249,7 @@ class Mission:
                         self.last_decision = decision
                     select_due = decision is None
                 action = self._action(scan, pose, prev_action)
-                command, event = self.supervisor.filter(state.stamp, action, state, scan, pose)
+                command, event = self.supervisor.filter(state.stamp, action, state, scan, pose, self._movers(scan, pose))
                 robot.drive(*command)
                 prev_action = np.array(command, dtype=float)
                 compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
@@ -280,6 +284,22 @@ class Mission:
             except Exception as exc:  # the link may be why we are here; close() tries the stop again
                 log.warning("could not stop the robot: %s", exc)
         return rec
+
+    def _movers(self, scan: Scan, pose: Pose2) -> np.ndarray:
+        """Which returns of ``scan`` (its valid beams) lie where the map had long seen free: a person
+        walking, for the supervisor to keep a wider berth (:func:`bring_movers_nearer`). Only returns the
+        braking envelope can reach are looked up: the cost stays a fraction of a millisecond."""
+        p = self.supervisor.p
+        q = scan_points_in_robot(scan, self.mount)
+        near = np.hypot(q[:, 0], q[:, 1]) <= p.arc_horizon_m + p.footprint.circumradius + p.clearance_m + p.mover_margin_m
+        movers = np.zeros(len(q), dtype=bool)
+        if p.mover_margin_m > 0 and near.any():
+            x, y, yaw = pose
+            c, s = math.cos(yaw), math.sin(yaw)
+            qn = q[near]
+            in_map = np.stack([x + c * qn[:, 0] - s * qn[:, 1], y + s * qn[:, 0] + c * qn[:, 1]], axis=-1)
+            movers[near] = self.grid.settled_free_around(in_map, MOVER_WALL_GAP_M)
+        return movers
 
     def _action(self, scan: Scan, pose: Pose2, prev_action: np.ndarray) -> tuple[float, float]:
         """The policy's action toward the current waypoint.

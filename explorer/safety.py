@@ -23,6 +23,11 @@ precedence (the first that fires decides; every override is reported with its re
    braking at ``brake_m_s2``. A reversal asked while the robot still rolls the other way is judged on that
    roll first (its turn steered as for a stop), then on the reversal: measured, judged on the reversal
    alone, a reverse creep asked at 0.15 m/s ahead let the nose coast into a door jamb.
+   **Movers**: a return from space the map had long seen free (the mission flags them: a person walking)
+   is taken as ``mover_margin_m`` nearer, so the robot slows for a person early enough that one walking
+   on toward it while it brakes is not met (:func:`bring_movers_nearer`). Walls that grazing beams have
+   worn away in the map are flagged too: measured on hospital_narrow task 3 (no people), 7 % of returns,
+   1.2 % within 2 m, mostly grazing walls 3-7 m off; they only cap the speed toward them.
 5. **Wedged** (ours): the policy has asked to move forward for ``wedge_s`` while the robot has neither
    moved ``wedge_progress_m`` nor turned ``wedge_turn_rad`` (the envelope holds it and the turn guard
    refuses the turn the policy wants): back straight off at ``creep_m_s`` for ``wedge_backoff_s``, on the
@@ -152,6 +157,9 @@ class SafetyParams:
     brake_m_s2: float = 0.25  # below the firmware's 0.3 m/s^2 default deceleration
     latency_s: float = 0.2  # one SIP cycle to act, one for the firmware to start braking
     stop_margin_m: float = 0.05
+    # A return from space the map had long seen free (a person walking) is taken as this much nearer (m):
+    # it may walk on toward the robot while the robot brakes (module notes)
+    mover_margin_m: float = 0.5
     steer_tolerance_m_s: float = 0.05  # the robot's speed may exceed an arc's braking cap by this before steering
     v_max: float = 0.5
     w_max: float = 1.0
@@ -208,6 +216,27 @@ def scan_points_in_robot(scan: Scan, laser_mount: Pose2) -> np.ndarray:
     a, r = np.asarray(scan.angles)[valid], np.asarray(scan.ranges)[valid]
     mx, my, mth = laser_mount
     return np.stack([mx + r * np.cos(a + mth), my + r * np.sin(a + mth)], axis=-1)
+
+
+def bring_movers_nearer(points: np.ndarray, movers: np.ndarray, margin: float, keep_out: float) -> np.ndarray:
+    """``points`` (N, 2, robot frame) with each one flagged in ``movers`` moved ``margin`` toward the
+    turning centre, but never to within ``keep_out`` of it (nor nearer than it was).
+
+    Why: the braking envelope stops the robot short of where a return is now; a person walking toward it
+    closes the gap while it brakes (at the firmware's 0.3 m/s^2, 1.7 s from 0.5 m/s). Measured: two of the
+    three generalisation contacts were a walker coming head on at 0.95 m/s while the robot ran at 0.5 m/s,
+    the envelope firing at 0.84 m and the robot still rolling when the walker stopped for it. Kept out of
+    the body's reach (its circumradius plus the band), a moved point never shrinks the clearance band nor
+    blocks a turn in place: only the speed toward it is cut.
+    """
+    out = np.array(points, dtype=np.float64, copy=True)
+    if not movers.any():
+        return out
+    q = out[movers]
+    d = np.hypot(q[:, 0], q[:, 1])
+    nearer = np.maximum(d - margin, np.minimum(d, keep_out + 1e-3))
+    out[movers] = q * (nearer / np.maximum(d, 1e-9))[:, None]
+    return out
 
 
 # ---------------------------------------------------------------------- swept polygon
@@ -430,8 +459,12 @@ class SafetySupervisor:
         self.events: list[SafetyEvent] = []
 
     def filter(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
-               pose: Pose2) -> tuple[tuple[float, float], SafetyEvent | None]:
+               pose: Pose2, movers: np.ndarray | None = None) -> tuple[tuple[float, float], SafetyEvent | None]:
         """The command to send for the policy's ``action``, and the override event if one fired.
+
+        ``movers``: bool, one per return of :func:`scan_points_in_robot` (``scan``'s valid beams), true
+        where the return lies in space the map had long seen free; those are brought ``mover_margin_m``
+        nearer (:func:`bring_movers_nearer`).
 
         The braking envelope is applied last, to the command as it will be sent and at the speed the robot
         is really moving (the SIP's), so neither a ramp limit nor a policy that has just asked to stop while
@@ -439,6 +472,8 @@ class SafetySupervisor:
         """
         p = self.p
         points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
+        if movers is not None and p.mover_margin_m > 0:
+            points = bring_movers_nearer(points, movers, p.mover_margin_m, p.footprint.circumradius + p.clearance_m)
         sweep = _Sweep(points, p.footprint, p.clearance_m, p.arc_horizon_m)
         rule, command = self._rules(t, action, state, scan, sweep, pose)
         request, blocked = self._guard_turn(command if rule else action, state, sweep,

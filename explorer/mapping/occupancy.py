@@ -66,6 +66,10 @@ class MapperParams:
         surface, a missed echo), and letting it clear 5 m would punch holes through walls the planner then uses.
     :ivar robot_radius: the disc cleared under the robot at every update (m). P3-DX footprint radius
         250 mm (AriaCoda ``params/p3dx-sh.p``).
+    :ivar settled_free_probability: below it a cell counts as long seen free (:meth:`OccupancyGrid.settled_free_around`).
+        Ours: 0.3, reached after about four misses from unknown, and still held by a cell at the lower
+        clamp after one hit (0.12 -> 0.24): so the cell a person has just stepped into, this very scan,
+        still counts, while a cell seen free once or twice does not.
     """
 
     resolution: float = 0.05
@@ -80,6 +84,7 @@ class MapperParams:
     free_space_clearing_range: float = 5.0
     min_no_return_run: int = 3
     robot_radius: float = 0.25
+    settled_free_probability: float = 0.3
 
     def __post_init__(self) -> None:
         if not (self.resolution > 0 and math.isfinite(self.resolution)):
@@ -319,6 +324,28 @@ class OccupancyGrid:
     def free_mask(self) -> np.ndarray:
         """Bool (H, W): cells whose occupancy probability is below ``free_probability``."""
         return self.log_odds < self._free_lo
+
+    def settled_free_around(self, xy: np.ndarray, radius_m: float) -> np.ndarray:
+        """Bool (...,): is every cell within ``radius_m`` (a square of that half-side) of each world point
+        (..., 2) long seen free (below ``settled_free_probability``)? Outside the grid is not.
+
+        Why: a return there comes from something that moved into space the scans had crossed again and
+        again, a person walking, and not from a wall seen a little off (a wall cell is within the radius).
+        Cost: one lookup per point and neighbour cell, whatever the size of the map.
+        """
+        pts = np.asarray(xy, dtype=np.float64)
+        ij = self.world_to_cell(pts.reshape(-1, 2))
+        n = int(math.ceil(radius_m / self.params.resolution))
+        offsets = np.arange(-n, n + 1)
+        iy = ij[:, 0, None, None] + offsets[None, :, None]
+        ix = ij[:, 1, None, None] + offsets[None, None, :]
+        h, w = self.log_odds.shape
+        inside = ((iy >= 0) & (iy < h) & (ix >= 0) & (ix < w)).all(axis=(1, 2))
+        settled = np.zeros(len(ij), dtype=bool)
+        if inside.any():
+            lo = self.log_odds[iy[inside], ix[inside]]
+            settled[inside] = (lo < np.float32(_logit(self.params.settled_free_probability))).all(axis=(1, 2))
+        return settled.reshape(pts.shape[:-1])
 
     def states_at(self, xy: np.ndarray) -> np.ndarray:
         """int8 (...,) -1/0/100 of the cells under world points (..., 2); outside the grid is unknown."""

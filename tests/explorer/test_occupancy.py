@@ -75,6 +75,24 @@ def test_moving_obstacle_clears_after_repeated_misses():
     assert grid.states_at(np.array([2.01, 0.01])) == FREE
 
 
+def test_settled_free_is_space_crossed_again_and_again_and_away_from_walls():
+    """A fan of beams to a wall 3 m ahead, taken five times: the middle of the crossed space is settled
+    free; a point 0.07 m short of the wall is not (a wall cell is within 0.1 m), nor is space crossed
+    only once, nor unknown space. A person stepping in (one hit) leaves its cell settled."""
+    grid = OccupancyGrid()
+    fan = np.linspace(-0.3, 0.3, 121)
+    grid.update(_scan(fan, np.full(fan.size, 3.0 / np.cos(0.3))), (0.0, 0.0, 0.0))
+    once = grid.settled_free_around(np.array([1.5, 0.0]), 0.1)
+    for _ in range(4):
+        grid.update(_scan(fan, 3.0 / np.cos(fan)), (0.0, 0.0, 0.0))
+    pts = np.array([[1.5, 0.0], [2.93, 0.0], [1.5, 3.0]])
+    assert not once
+    assert grid.settled_free_around(pts, 0.1).tolist() == [True, False, False]
+    grid.update(_scan([0.0], [1.5]), (0.0, 0.0, 0.0))
+    assert grid.states_at(np.array([1.5, 0.0])) != OCCUPIED
+    assert bool(grid.settled_free_around(np.array([1.51, 0.01]), 0.1))
+
+
 def test_grid_grows_in_chunks_and_keeps_cells_in_place():
     grid = OccupancyGrid(MapperParams(chunk_cells=64))
     grid.update(_scan([0.0], [2.0]), (0.0, 0.0, 0.0))

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from explorer.safety import SafetyParams, SafetySupervisor, free_arc_length, free_turn_angle, scan_points_in_robot
+from explorer.safety import SafetyParams, SafetySupervisor, bring_movers_nearer, free_arc_length, free_turn_angle, scan_points_in_robot
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
 from p3dx_driver.emulator.site import Site
@@ -129,6 +129,31 @@ def test_braking_envelope_stops_short_of_the_wall() -> None:
     free = 0.8 - p.footprint.front - p.clearance_m
     assert 0 < v < 0.5
     assert v * p.latency_s + v * v / (2 * p.brake_m_s2) <= free - p.stop_margin_m + 1e-6
+
+
+def test_a_mover_ahead_is_braked_for_earlier_than_a_wall() -> None:
+    """The same wall 1.2 m ahead: as a wall the robot may go faster than when its returns are flagged
+    as movers (space the map had long seen free: a person who may walk on toward the robot), where the
+    cap is what stops ``mover_margin_m`` shorter."""
+    p = SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100)
+    scan = corridor_scan(3.0, end=1.2)
+    pts = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
+    ahead = pts[:, 0] > 1.0
+    wall, _ = SafetySupervisor(p).filter(0.0, (0.5, 0.0), _state(), scan, (0, 0, 0))
+    mover, ev = SafetySupervisor(p).filter(0.0, (0.5, 0.0), _state(), scan, (0, 0, 0), movers=ahead)
+    assert ev.rule == "braking_envelope"
+    free = 1.2 - p.mover_margin_m - p.footprint.front - p.clearance_m
+    assert 0 < mover[0] < wall[0]
+    assert mover[0] * p.latency_s + mover[0] ** 2 / (2 * p.brake_m_s2) <= free - p.stop_margin_m + 1e-6
+
+
+def test_movers_are_brought_nearer_but_never_into_the_body_reach() -> None:
+    pts = np.array([[2.0, 0.0], [0.0, -0.6], [0.3, 0.0], [3.0, 4.0]])
+    out = bring_movers_nearer(pts, np.array([True, True, True, False]), 0.5, 0.4)
+    assert np.allclose(out[0], [1.5, 0.0])
+    assert np.allclose(out[1], [0.0, -0.401])  # stops just outside the reach
+    assert np.allclose(out[2], [0.3, 0.0])  # already inside: never moved, nearer or farther
+    assert np.allclose(out[3], [3.0, 4.0])
 
 
 def test_contact_backs_off_then_turns() -> None:
