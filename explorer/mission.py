@@ -40,7 +40,7 @@ from p3dx_driver.sim.map_file import OccupancyMap
 log = logging.getLogger(__name__)
 
 #: A return counts as a mover only if every cell this near it (m) is long seen free: two cells, so a wall
-#: seen a localisation error off (up to ~0.1 m, measured in realistic runs) is never taken for one.
+#: seen a cell or two off (the pose's error, the grid's quantisation) is not taken for one.
 MOVER_WALL_GAP_M = 0.1
 
 Pose2 = tuple[float, float, float]

@@ -87,7 +87,8 @@ class Site:
                 along, across = dx * ux + dy * uy, abs(dx * uy - dy * ux)
                 reach = person.radius + r_robot
                 if 0.0 < along < reach + WALKER_YIELD_GAP_M and across < reach:
-                    person = replace(person, phase=person.phase - person.speed * dt)
+                    person = replace(person, phase=person.phase - person.speed * dt,
+                                     waits=_add_wait(person.waits, wt, wt + dt))
                     changed = True
             people.append(person)
         if changed:
@@ -172,6 +173,21 @@ class Site:
     def _laser_pose(self) -> np.ndarray:
         """The laser's true pose (x, y, yaw) in the world now."""
         return laser_poses(np.array([self.robot.true_pose]), self.robot.params)[0]
+
+
+#: Waits older than this (s) are forgotten: no beam is looked up that far back (a sweep spans 0.1 s).
+WAIT_MEMORY_S = 2.0
+
+
+def _add_wait(waits: tuple[tuple[float, float], ...], start: float, end: float) -> tuple[tuple[float, float], ...]:
+    """``waits`` with the interval (start, end) added, merged into the last one when they meet, and the
+    intervals that ended more than :data:`WAIT_MEMORY_S` before ``end`` dropped."""
+    kept = [w for w in waits if w[1] >= end - WAIT_MEMORY_S]
+    if kept and abs(kept[-1][1] - start) < 1e-9:
+        kept[-1] = (kept[-1][0], end)
+    else:
+        kept.append((start, end))
+    return tuple(kept)
 
 
 def laser_poses(robot_poses: np.ndarray, params: RobotParams) -> np.ndarray:

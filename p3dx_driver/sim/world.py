@@ -38,12 +38,17 @@ class Person:
     :ivar speed: m/s along the path.
     :ivar radius: disc radius (m).
     :ivar phase: arc length (m) already walked at time 0, on the out-and-back loop of length 2 L.
+    :ivar waits: recent intervals (start, end) of world time, oldest first, in which the walker stood still
+        (made way for a robot); ``phase`` already has them taken off. Kept so that a time before a wait
+        (a beam measured earlier in a sweep) finds the walker where it really was, not back along its
+        path as a phase lowered after the fact would put it.
     """
 
     path: np.ndarray
     speed: float
     radius: float = PERSON_RADIUS
     phase: float = 0.0
+    waits: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         path = np.array(self.path, dtype=np.float64, copy=True)
@@ -69,7 +74,12 @@ class Person:
         length = self._length
         if length == 0:
             return np.broadcast_to(self.path[0], t.shape + (2,)).copy()
-        s = (self.phase + self.speed * t) % (2 * length)
+        s = self.phase + self.speed * t
+        if self.waits:
+            # Waits that ended after t had not yet been taken off the phase at t.
+            a, b = np.array(self.waits, dtype=np.float64).T
+            s = s + self.speed * np.clip(b - np.maximum(a, t[..., None]), 0.0, None).sum(axis=-1)
+        s = s % (2 * length)
         s = np.where(s > length, 2 * length - s, s)
         k = np.minimum(np.searchsorted(self._cum, s, side="right") - 1, len(self._seg) - 1)
         f = (s - self._cum[k]) / self._seg[k]

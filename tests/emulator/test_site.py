@@ -102,6 +102,26 @@ def test_a_walker_makes_way_for_the_robot_unless_told_not_to(yields: bool) -> No
         assert closest < 0.1
 
 
+def test_a_waiting_walker_is_seen_where_it_stands_by_beams_measured_earlier() -> None:
+    """A sweep's beams are cast after the fact, each at its own earlier time. A walker that waits in front
+    of the robot is where it stands at those times too, not back along its path: measured before waits
+    were kept, a walker at 1.14 m/s showed up to 0.11 m farther off than it stood, and the supervisor
+    let a turn swing a corner into it. Ranges to it agree whenever in the last 0.1 s they are taken."""
+    walker = Person(path=np.array([[4.5, 1.5], [0.5, 1.5]]), speed=1.2)
+    world = World.from_map(corridor_with_thin_wall(wall_x=5.5).static_map, people=(walker,))
+    site = Site(world, EmulatorConfig(start_pose=(2.0, 1.5, 0.0)))
+    ranges = site.laser_source(10.0)
+    site.robot.advance(5.0)
+    for k in range(1, 51):  # 5 s: the walker comes up and waits
+        world = site.world_at(0.1 * k)
+    person = world.people[0]
+    stood = person.position(world.time)
+    assert math.hypot(stood[0] - 2.0, stood[1] - 1.5) < 0.5 + 0.4 + 0.1  # waiting in front of the robot
+    assert np.allclose(person.position(world.time - np.array([0.02, 0.05, 0.1])), stood)
+    seen = ranges(np.array([4.9, 4.95, 5.0]), np.zeros(3))
+    assert np.allclose(seen, seen[-1]) and seen[-1] < 1.0
+
+
 def test_start_inside_an_obstacle_is_refused() -> None:
     with pytest.raises(ConfigError, match="inside an obstacle"):
         Site(corridor_with_thin_wall(), EmulatorConfig(start_pose=(2.0, 1.5, 0.0)))
