@@ -291,7 +291,7 @@ class Mission:
         braking envelope can reach are looked up: the cost stays a fraction of a millisecond."""
         p = self.supervisor.p
         q = scan_points_in_robot(scan, self.mount)
-        near = np.hypot(q[:, 0], q[:, 1]) <= p.arc_horizon_m + p.footprint.circumradius + p.clearance_m + p.mover_margin_m
+        near = np.hypot(q[:, 0], q[:, 1]) <= self.supervisor.mover_reach_m
         movers = np.zeros(len(q), dtype=bool)
         if p.mover_margin_m > 0 and near.any():
             x, y, yaw = pose

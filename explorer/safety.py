@@ -458,6 +458,14 @@ class SafetySupervisor:
         self._last_t: float | None = None
         self.events: list[SafetyEvent] = []
 
+    @property
+    def mover_reach_m(self) -> float:
+        """How far from the centre (m) a return can still matter once brought ``mover_margin_m`` nearer:
+        the sweep looks at returns within the arc horizon plus the body and its band. Farther returns
+        need no mover flag."""
+        p = self.p
+        return p.arc_horizon_m + p.footprint.circumradius + p.clearance_m + p.mover_margin_m
+
     def filter(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
                pose: Pose2, movers: np.ndarray | None = None) -> tuple[tuple[float, float], SafetyEvent | None]:
         """The command to send for the policy's ``action``, and the override event if one fired.
