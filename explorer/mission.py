@@ -27,6 +27,7 @@ import numpy as np
 
 from explorer.localisation import ArrivalCheck, LocalisationHealth, Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
+from explorer.movers import RecentScans, laser_pose_in_world
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
@@ -189,6 +190,8 @@ class Mission:
         self.on_cycle = on_cycle
         self.last_decision: Decision | None = None
         self._stop_requested = False
+        self._recent_scans = RecentScans()
+        self._scan_movers: tuple[Scan | None, np.ndarray] = (None, np.zeros(0, dtype=bool))
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle, or a reconnect in progress after its current
@@ -286,20 +289,29 @@ class Mission:
         return rec
 
     def _movers(self, scan: Scan, pose: Pose2) -> np.ndarray:
-        """Which returns of ``scan`` (its valid beams) lie where the map had long seen free: a person
-        walking, for the supervisor to keep a wider berth (:func:`bring_movers_nearer`). Only returns the
-        braking envelope can reach are looked up: the cost stays a fraction of a millisecond."""
+        """Which returns of ``scan`` (its valid beams) come from something moving, a person walking, for
+        the supervisor to keep a wider berth (:func:`bring_movers_nearer`): those where the map had long
+        seen free, and those a scan half a second older saw through (:mod:`explorer.movers`). Only returns
+        the braking envelope can reach are looked up in the map: the cost stays a fraction of a millisecond."""
         p = self.supervisor.p
         q = scan_points_in_robot(scan, self.mount)
+        if p.mover_margin_m <= 0:
+            return np.zeros(len(q), dtype=bool)
+        movers = self._seen_through(scan, q, pose).copy()
         near = np.hypot(q[:, 0], q[:, 1]) <= self.supervisor.mover_reach_m
-        movers = np.zeros(len(q), dtype=bool)
-        if p.mover_margin_m > 0 and near.any():
-            x, y, yaw = pose
-            c, s = math.cos(yaw), math.sin(yaw)
-            qn = q[near]
-            in_map = np.stack([x + c * qn[:, 0] - s * qn[:, 1], y + s * qn[:, 0] + c * qn[:, 1]], axis=-1)
-            movers[near] = self.grid.settled_free_around(in_map, MOVER_WALL_GAP_M)
+        if near.any():
+            movers[near] |= self.grid.settled_free_around(_to_world(q[near], pose), MOVER_WALL_GAP_M)
         return movers
+
+    def _seen_through(self, scan: Scan, q: np.ndarray, pose: Pose2) -> np.ndarray:
+        """The scan's test for ``scan``'s returns ``q`` (robot frame), made once, on the first cycle that
+        sees the scan, with the pose matched to it then; later cycles reuse it."""
+        seen_for, flags = self._scan_movers
+        if seen_for is not scan:
+            flags = self._recent_scans.movers(scan, _to_world(q, pose))
+            self._recent_scans.add(scan, laser_pose_in_world(pose, self.mount))
+            self._scan_movers = (scan, flags)
+        return flags
 
     def _action(self, scan: Scan, pose: Pose2, prev_action: np.ndarray) -> tuple[float, float]:
         """The policy's action toward the current waypoint.
@@ -339,3 +351,10 @@ class Mission:
             wp = (float(d.waypoint[0]), float(d.waypoint[1]))
             if not rec.waypoints or rec.waypoints[-1] != wp:
                 rec.waypoints.append(wp)
+
+
+def _to_world(q: np.ndarray, pose: Pose2) -> np.ndarray:
+    """Robot-frame points (N, 2) in the world, at ``pose``."""
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([x + c * q[:, 0] - s * q[:, 1], y + s * q[:, 0] + c * q[:, 1]], axis=-1)
