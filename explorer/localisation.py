@@ -25,7 +25,7 @@ import numpy as np
 from explorer.mapping.loop_closure import ClosureParams, Correction, LoopCloser
 from explorer.mapping.occupancy import OccupancyGrid
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.odometry.deskew import deskew
+from p3dx_driver.odometry.deskew import deskewed_points, scan_from_points
 from p3dx_driver.odometry.ekf import EkfNoise, PoseEkf, PoseEstimate
 from p3dx_driver.odometry.frames import Pose2, between, compose, inverse
 from p3dx_driver.odometry.scan_match import (DistanceField, MatchParams, MatchResult, compile_kernels, match,
@@ -116,6 +116,23 @@ class LocalisationHealth:
         return {name: getattr(self, name) for name in self.__slots__} | {"match_rate": round(self.match_rate, 4)}
 
 
+@dataclass(frozen=True)
+class Sweep:
+    """One scan as the localiser took it in: what the mission compares the next scans against to tell
+    a person walking from a wall (:mod:`explorer.movers`), free of the smear and the lag of the raw scan.
+
+    :ivar raw: the scan as the driver gave it.
+    :ivar scan: the scan deskewed to its sweep's middle (``raw`` itself when it has no beam times).
+    :ivar points: ``raw``'s valid returns (N, 2) in beam order, in the laser frame at the sweep's middle.
+    :ivar pose: the fused robot pose at the sweep's middle, after the scan's own match.
+    """
+
+    raw: Scan
+    scan: Scan
+    points: np.ndarray
+    pose: Pose2
+
+
 class Localiser:
     """Feed it every SIP state and every scan; read the fused pose and the three frames."""
 
@@ -139,6 +156,8 @@ class Localiser:
         self._history: deque[tuple[float, Pose2]] = deque(maxlen=20)
         #: Raw odometry at recent SIPs (t, x, y, yaw): smooth over a sweep, so what deskewing is done with.
         self._odom_track: deque[tuple[float, float, float, float]] = deque(maxlen=20)
+        #: The newest scan taken in, as matched (see :class:`Sweep`).
+        self.last_sweep: Sweep | None = None
         #: Scans matched but not yet mapped, with the pose to map them at (see :meth:`maintain`).
         self._pending: list[tuple[Scan, Pose2]] = []
         self._last_scan_t: float | None = None
@@ -213,8 +232,10 @@ class Localiser:
         limit = self.params.max_match_turn_rad_s
         track = np.array(self._odom_track) if self._odom_track else np.zeros((0, 4))
         covered = len(track) >= 2 and track[0, 0] <= scan.stamp and track[-1, 0] >= scan.stamp + scan.scan_time
+        raw, points = scan, scan.end_points
         if scan.beam_times.size and covered:  # the odometry spans the sweep: no extrapolation
-            scan = deskew(scan, t_mid, track[:, 0], track[:, 1:], self.laser_mount)
+            points = deskewed_points(scan, t_mid, track[:, 0], track[:, 1:], self.laser_mount)
+            scan = scan_from_points(scan, points, t_mid)
             limit = self.params.max_deskewed_turn_rad_s
         turning = abs(self.ekf.state[4]) > limit
         if self._scans > self.params.warmup_scans and turning:
@@ -246,6 +267,7 @@ class Localiser:
         self._last_scan_t = scan.stamp
         if self.params.update_map and not turning:
             self._pending.append((scan, at))
+        self.last_sweep = Sweep(raw, scan, points, at)
         return result
 
     def maintain(self) -> None:

@@ -297,20 +297,28 @@ class Mission:
         q = scan_points_in_robot(scan, self.mount)
         if p.mover_margin_m <= 0:
             return np.zeros(len(q), dtype=bool)
-        movers = self._seen_through(scan, q, pose).copy()
+        movers = self._seen_through(scan).copy()
         near = np.hypot(q[:, 0], q[:, 1]) <= self.supervisor.mover_reach_m
         if near.any():
             movers[near] |= self.grid.settled_free_around(_to_world(q[near], pose), MOVER_WALL_GAP_M)
         return movers
 
-    def _seen_through(self, scan: Scan, q: np.ndarray, pose: Pose2) -> np.ndarray:
-        """The scan's test for ``scan``'s returns ``q`` (robot frame), made once, on the first cycle that
-        sees the scan, with the pose matched to it then; later cycles reuse it."""
+    def _seen_through(self, scan: Scan) -> np.ndarray:
+        """The scan's test for ``scan``'s returns, made once per scan, on the localiser's deskewed end
+        points at the matched pose of the sweep's middle: the raw scan seen from the pose now is off by
+        the sweep's smear and its delivery lag, 0.1-0.2 m at 3 m while turning, and flagged walls by the
+        dozen in a world with no one in it. A scan the localiser did not take in is not compared."""
         seen_for, flags = self._scan_movers
-        if seen_for is not scan:
-            flags = self._recent_scans.movers(scan, _to_world(q, pose))
-            self._recent_scans.add(scan, laser_pose_in_world(pose, self.mount))
-            self._scan_movers = (scan, flags)
+        if seen_for is scan:
+            return flags
+        sweep = self.localiser.last_sweep
+        if sweep is None or sweep.raw is not scan:
+            flags = np.zeros(int(scan.valid.sum()), dtype=bool)
+        else:
+            laser = laser_pose_in_world(sweep.pose, self.mount)
+            flags = self._recent_scans.movers(sweep.scan, _to_world(sweep.points, laser))
+            self._recent_scans.add(sweep.scan, laser)
+        self._scan_movers = (scan, flags)
         return flags
 
     def _action(self, scan: Scan, pose: Pose2, prev_action: np.ndarray) -> tuple[float, float]:

@@ -51,3 +51,9 @@ class Scan:
         """Mask of beams that returned a finite range inside the scanner's limits. Computed once: the
         mission's cycle asked for it five times a scan (the arrays are never changed after the scan is made)."""
         return np.isfinite(self.ranges) & (self.ranges >= self.range_min) & (self.ranges <= self.range_max)
+
+    @cached_property
+    def end_points(self) -> np.ndarray:
+        """The valid returns' end points (N, 2) in the laser frame, in beam order."""
+        a, r = self.angles[self.valid], self.ranges[self.valid]
+        return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)

@@ -27,6 +27,17 @@ def deskew(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray
     """
     if scan.beam_times.size == 0 or len(track_t) < 2:
         return scan
+    return scan_from_points(scan, deskewed_points(scan, t_ref, track_t, track_pose, laser_mount), t_ref)
+
+
+def deskewed_points(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray,
+                    laser_mount: Pose2) -> np.ndarray:
+    """The end points (N, 2) of ``scan``'s valid beams, in the beams' own order, in the laser frame of the
+    robot's pose at ``t_ref`` (as :func:`deskew`; the raw end points for a scan without beam times or a
+    track of fewer than two poses). Kept in beam order so that a per-return answer made from them lines up
+    with the raw scan's returns."""
+    if scan.beam_times.size == 0 or len(track_t) < 2:
+        return scan.end_points
     valid = scan.valid
     a, r = scan.angles[valid], scan.ranges[valid]
     times = scan.stamp + scan.beam_times[valid]
@@ -42,11 +53,17 @@ def deskew(scan: Scan, t_ref: float, track_t: np.ndarray, track_pose: np.ndarray
     cr, sr = np.cos(rel_th), np.sin(rel_th)
     px, py = rel_x + cr * ex - sr * ey - mx, rel_y + sr * ex + cr * ey - my
     cm, sm = np.cos(mth), np.sin(mth)
-    lx, ly = cm * px + sm * py, -sm * px + cm * py
+    return np.stack([cm * px + sm * py, -sm * px + cm * py], axis=-1)
+
+
+def scan_from_points(scan: Scan, points: np.ndarray, t_ref: float) -> Scan:
+    """``scan`` with its valid beams replaced by ``points`` (their laser-frame end points, in beam order,
+    as :func:`deskewed_points` gives them), sorted by angle, every beam time set to ``t_ref``."""
+    valid = scan.valid
     angles = scan.angles.copy()
     ranges = scan.ranges.copy()
-    angles[valid] = np.arctan2(ly, lx)
-    ranges[valid] = np.hypot(lx, ly)
+    angles[valid] = np.arctan2(points[:, 1], points[:, 0])
+    ranges[valid] = np.hypot(points[:, 0], points[:, 1])
     order = np.argsort(angles, kind="stable")
     return Scan(scan.stamp, angles[order], ranges[order], scan.range_min, scan.range_max,
                 scan.intensities[order], scan.scan_time, beam_times=np.full(len(order), t_ref - scan.stamp))
