@@ -22,12 +22,16 @@ precedence (the first that fires decides; every override is reported with its re
    can stop ``stop_margin_m`` short of the first return on its arc, with one ``latency_s`` of reaction and
    braking at ``brake_m_s2``. A reversal asked while the robot still rolls the other way is judged on that
    roll first (its turn steered as for a stop), then on the reversal: measured, judged on the reversal
-   alone, a reverse creep asked at 0.15 m/s ahead let the nose coast into a door jamb.
-   **Movers**: a return from space the map had long seen free (the mission flags them: a person walking)
-   is taken as ``mover_margin_m`` nearer, so the robot slows for a person early enough that one walking
-   on toward it while it brakes is not met (:func:`bring_movers_nearer`). Walls that grazing beams have
-   worn away in the map are flagged too: measured on hospital_narrow task 3 (no people), 7 % of returns,
-   1.2 % within 2 m, mostly grazing walls 3-7 m off; they only cap the speed toward them.
+   alone, a reverse creep asked at 0.15 m/s ahead let the nose coast into a door jamb. While it brakes
+   with a turn asked, the firmware holds the turn rate and the path tightens into a spiral off the arc
+   judged; where that spiral meets the band, the turn rate is scaled with the speed so the robot brakes
+   along the judged arc (measured: a corner met a wall after 0.27 m of spiral from 0.4 m/s).
+   **Movers**: a return from something moving (the mission flags them, :mod:`explorer.movers`: space
+   the map had long seen free, or space a scan half a second older saw through) is taken as
+   ``mover_margin_m`` nearer, so the robot slows for a person early enough that one walking on toward it
+   while it brakes is not met (:func:`bring_movers_nearer`). Walls that grazing beams have worn away in
+   the map are flagged by the map's test too: measured on hospital_narrow task 3 (no people), 7 % of
+   returns, 1.2 % within 2 m, mostly grazing walls 3-7 m off; they only cap the speed toward them.
 5. **Wedged** (ours): the policy has asked to move forward for ``wedge_s`` while the robot has neither
    moved ``wedge_progress_m`` nor turned ``wedge_turn_rad`` (the envelope holds it and the turn guard
    refuses the turn the policy wants): back straight off at ``creep_m_s`` for ``wedge_backoff_s``, on the
@@ -180,6 +184,8 @@ class SafetyEvent:
 #: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
 #: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
 _ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
+#: The ARCOS server-information cycle (s): a command holds until the next SIP's cycle sends another.
+SIP_CYCLE_S = 0.1
 Move = tuple[float, float, float]  # a constant command held for a while: v (m/s), w (rad/s), seconds
 
 
@@ -401,6 +407,13 @@ class _Sweep:
         self._memo[key] = free
         return free
 
+    def path_hits(self, heading: np.ndarray, position: np.ndarray) -> bool:
+        """Does the body, at any of the poses (heading e^{i theta}, position; complex, start frame), come
+        within the band of a return? For motions that are neither an arc nor a turn in place."""
+        reach = float(np.abs(position).max()) if position.size else 0.0
+        pc = self.pc[self.dist <= reach + self.radius + max(self.band, 0.0) + 1e-9]
+        return _first_contact(pc, heading, position, self.body, self.band) >= 0
+
     def free_turn(self, direction: float, max_angle: float, step: float) -> float:
         """Angle (rad, >= 0) the robot can turn in place toward ``direction`` (its sign) before the body
         meets the band, rounded down to a sample; ``max_angle`` if nothing is met that far. ``step`` is the
@@ -471,8 +484,8 @@ class SafetySupervisor:
         """The command to send for the policy's ``action``, and the override event if one fired.
 
         ``movers``: bool, one per return of :func:`scan_points_in_robot` (``scan``'s valid beams), true
-        where the return lies in space the map had long seen free; those are brought ``mover_margin_m``
-        nearer (:func:`bring_movers_nearer`).
+        where the return comes from something moving (:mod:`explorer.movers`); those are brought
+        ``mover_margin_m`` nearer (:func:`bring_movers_nearer`).
 
         The braking envelope is applied last, to the command as it will be sent and at the speed the robot
         is really moving (the SIP's), so neither a ramp limit nor a policy that has just asked to stop while
@@ -699,7 +712,47 @@ class SafetySupervisor:
             safe = [c for c, c_cap in caps.items() if c_cap >= moving]
             w = min(safe, key=lambda c: abs(c - w)) if safe else max(caps, key=lambda c: caps[c])
             cap = caps[w]
-        return (sign * cap, w) if sign * v > cap else (v, w)
+        v_out = sign * cap if sign * v > cap else v
+        return v_out, self._braking_turn(sign * v_out, w, moving, state, sweep, sign)
+
+    def _braking_turn(self, v_to: float, w: float, moving: float, state: RobotState, sweep: _Sweep,
+                      sign: float) -> float:
+        """The turn rate to send with a speed ``v_to`` below the ``moving`` one (both along the travel
+        direction ``sign``), so that braking keeps the
+        robot on the arc the envelope judged rather than spiralling in from it.
+
+        Why: the firmware brakes the speed and holds the turn rate, so the path tightens as the robot slows,
+        toward a turn in place at its end, and its outer front corner swings out past the arc judged free.
+        Measured: asked for (0.02, -0.98) at 0.4 m/s, a robot rolled 0.27 m on that spiral and its corner
+        met a wall the arc of (0.4, -0.98) had cleared (building_7000025 task 0). When the spiral as the
+        firmware would fly it meets the band, the turn rate is scaled with the speed it will have next
+        cycle instead, which holds the judged curvature; a spiral that stays clear is left as asked.
+        """
+        p = self.p
+        if w == 0.0 or moving <= p.min_forward_m_s or v_to >= moving - p.steer_tolerance_m_s:
+            return w
+        spiral = self._braking_spiral(moving, v_to, sign * w, sign * state.w)  # backing up: mirrored, as _free
+        if not (sweep.mirrored() if sign < 0 else sweep).path_hits(*spiral):
+            return w
+        v_next = max(v_to, moving - p.brake_m_s2 * SIP_CYCLE_S)
+        return w * v_next / moving
+
+    def _braking_spiral(self, moving: float, v_to: float, w: float, w_now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (complex heading, position) of the robot braking from ``moving`` to ``v_to`` (both >= 0,
+        travel direction taken as ahead) with its turn rate going from ``w_now`` to ``w``: the speed held
+        for ``latency_s``, then falling at ``brake_m_s2``; the turn rate held as long, then ramping at
+        ``rot_accel_rad_s2``."""
+        p = self.p
+        dt = 0.02
+        n = max(1, math.ceil((p.latency_s + (moving - max(v_to, 0.0)) / p.brake_m_s2) / dt))
+        t = dt * np.arange(1, n + 1)
+        acting = np.maximum(t - p.latency_s, 0.0)
+        speed = np.clip(moving - p.brake_m_s2 * acting, max(v_to, 0.0), None)
+        rate = w_now - np.clip(w_now - w, -p.rot_accel_rad_s2 * acting, p.rot_accel_rad_s2 * acting)
+        theta = np.cumsum(rate) * dt
+        heading = np.exp(1j * theta)
+        position = np.cumsum(speed * np.exp(1j * (theta - 0.5 * rate * dt))) * dt
+        return heading, position
 
     def _free(self, sweep: _Sweep, v: float, w: float, reverse: bool = False) -> float:
         """Free travel along the arc of (v > 0, w); ``reverse``: in the mirrored frame (backing up)."""

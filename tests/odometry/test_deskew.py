@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.odometry.deskew import deskew
+from p3dx_driver.odometry.deskew import deskew, deskewed_points
 
 W = 1.0  # rad/s, the P3-DX's turn limit
 MOUNT = (0.1, 0.0, 0.0)
@@ -39,6 +39,24 @@ def test_a_wall_swept_during_a_turn_is_straight_again() -> None:
     fixed = deskew(scan, 0.05, track_t, track, MOUNT)
     np.testing.assert_allclose(_wall_x(fixed, 0.05), 2.0, atol=1e-6)
     assert np.all(np.diff(fixed.angles) >= 0) and np.all(fixed.beam_times == 0.05)
+
+
+def test_deskewed_points_keep_the_beams_order() -> None:
+    """The mover test asks about each raw return by its index, so the deskewed end points must stay in the
+    raw beams' order even where deskewing reorders the angles: each lies on the wall, at its own beam's
+    bearing turned by the robot's turn since the sweep's middle."""
+    scan, track_t, track = _turning_sweep()
+    pts = deskewed_points(scan, 0.05, track_t, track, MOUNT)
+    assert pts.shape == (len(scan.ranges), 2)
+    yaw = W * 0.05
+    world_x = np.cos(yaw) * (MOUNT[0] + pts[:, 0]) - np.sin(yaw) * pts[:, 1]
+    np.testing.assert_allclose(world_x, 2.0, atol=1e-6)
+    turned = W * (scan.beam_times - 0.05)
+    np.testing.assert_allclose(np.arctan2(pts[:, 1], pts[:, 0] + MOUNT[0]),
+                               np.arctan2(np.sin(scan.angles) * scan.ranges,
+                                          MOUNT[0] + np.cos(scan.angles) * scan.ranges) + turned, atol=1e-9)
+    plain = Scan(0.0, scan.angles, scan.ranges, 0.1, 12.0)
+    np.testing.assert_array_equal(deskewed_points(plain, 0.05, track_t, track, MOUNT), plain.end_points)
 
 
 def test_without_beam_times_or_track_the_scan_is_left_alone() -> None:
