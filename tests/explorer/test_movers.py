@@ -120,3 +120,27 @@ def test_recent_scans_compare_against_the_newest_scan_old_enough() -> None:
         recent.add(s, pose)
     assert recent._seen[0].scan.stamp == pytest.approx(0.6)  # the newest at least 0.5 s before 1.1 s
     assert laser_pose_in_world((1.0, 2.0, math.pi / 2), (0.1, 0.0, 0.0)) == pytest.approx((1.0, 2.1, math.pi / 2))
+
+
+def test_in_a_mission_with_no_one_about_no_return_is_seen_through(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The mission's own use of the test, through the whole stack in lockstep: hospital_section task 3
+    turns hard in its first seconds. Compared on the raw scans at the pose of the cycle that received
+    them, dozens of wall returns a scan passed the test (the sweep's smear and its delivery lag); on the
+    localiser's deskewed sweeps at their matched poses, none does."""
+    from explorer.lockstep_run import run_task
+    from explorer.policy.onnx_policy import OnnxPolicy
+
+    flagged, compared = [], []
+    movers = RecentScans.movers
+
+    def counting(self: RecentScans, scan: Scan, points: np.ndarray) -> np.ndarray:
+        out = movers(self, scan, points)
+        flagged.append(int(out.sum()))
+        compared.append(len(out))
+        return out
+
+    monkeypatch.setattr(RecentScans, "movers", counting)
+    world, tasks = load_world("dev", "hospital_section")
+    run_task(world, next(t for t in tasks if t["id"] == 3), "idle", OnnxPolicy(), time_limit_s=15.0)
+    assert len(compared) > 100 and sum(compared) > 20_000
+    assert sum(flagged) == 0

@@ -131,6 +131,17 @@ def test_a_walker_coming_head_on_is_not_touched(policy: OnnxPolicy, building: st
     assert rec["collisions"] == 0, rec["outcome"]
 
 
+def test_braking_with_a_turn_asked_keeps_the_corner_off_the_wall(policy: OnnxPolicy) -> None:
+    """A generalisation contact: rolling at 0.4 m/s, the policy asked for (0.02, -0.98). The arc of
+    (0.4, -0.98) was clear, but the firmware brakes the speed and holds the turn, so the robot spiralled in
+    off that arc for 0.27 m and its front corner met a wall at 101 s. Braking along the judged arc where
+    the spiral would meet the band, it does not."""
+    world, tasks = generalisation_world("building_7000025")
+    task = next(t for t in tasks if t["id"] == 0)
+    rec = run_task(world, task, "idle", policy, time_limit_s=102.0)
+    assert rec["collisions"] == 0, rec["outcome"]
+
+
 def _ask_to_turn(world: World, start: tuple[float, float, float], w: float, seconds: float) -> tuple[Site, set, float]:
     """A policy that only ever asks to turn in place at ``w``, through the supervisor, for ``seconds`` of
     lockstep time: the emulated robot, the set of rules that fired, and the true net turn (rad)."""

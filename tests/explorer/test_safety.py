@@ -500,3 +500,36 @@ def test_a_reversal_asked_while_still_rolling_ahead_is_judged_on_the_arc_ahead()
     assert _stop_distance(p, 0.25) > free_ahead(-0.5) - p.stop_margin_m  # the asked turn rolls into the jamb
     assert ev is not None and ev.rule == "braking_envelope"
     assert cmd[0] == -0.1 and free_ahead(cmd[1]) > free_ahead(-0.5)
+
+
+def _post_scan(angle: float, rng: float) -> Scan:
+    """One return, at the beam nearest ``angle``, ``rng`` off; nothing else in sight."""
+    a = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    r = np.full(a.shape, np.inf)
+    r[int(np.argmin(np.abs(np.remainder(a - angle + math.pi, 2 * math.pi) - math.pi)))] = rng
+    return Scan(0.0, a, r, 0.15, 12.0)
+
+
+def test_braking_with_a_turn_asked_holds_the_judged_arc() -> None:
+    """Rolling at 0.4 m/s, the policy asks (0.02, -0.98). The firmware brakes the speed and holds the turn,
+    so the path spirals in off the arc of (0.4, -0.98), toward a turn in place. Of posts to the right that
+    the arc clears for a metre, those the spiral meets get the turn rate scaled with the speed the robot
+    will have next cycle (the arc's curvature held), and those it clears get the command as asked."""
+    p = SafetyParams()
+    state = _state(v=0.4, w=-0.98)
+    asked = (0.02, -0.98)
+    scaled = -0.98 * (0.4 - p.brake_m_s2 * 0.1) / 0.4
+    outcomes = {"held the arc": 0, "as asked": 0}
+    for angle in np.linspace(-1.6, 0.2, 19):
+        for rng in np.linspace(0.3, 1.2, 19):
+            scan = _post_scan(float(angle), float(rng))
+            pts = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
+            if free_arc_length(pts, 0.4, -0.98, p.footprint, p.clearance_m, p.arc_horizon_m, p.arc_step_m,
+                               p.arc_max_turn_rad) < 1.0:
+                continue  # the arc itself meets it: the envelope's business
+            cmd, event = SafetySupervisor(p).filter(0.0, asked, state, scan, (0, 0, 0))
+            if event is not None and event.rule == "turn_blocked":
+                continue  # a turn on the spot from here meets it: the turn guard's business
+            assert cmd == asked or cmd == (asked[0], pytest.approx(scaled)), (angle, rng, cmd)
+            outcomes["held the arc" if cmd != asked else "as asked"] += 1
+    assert outcomes["held the arc"] >= 3 and outcomes["as asked"] >= 3, outcomes
