@@ -48,7 +48,7 @@ precedence (the first that fires decides; every override is reported with its re
    generalisation missions stood 370-400 s nosed into a corner or a T, two ending unreachable.
 6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
-   turn if the front is blocked, for ``escape_s``.
+   turn if that drive and its stop are not free, for ``escape_s``.
 7. **Turn blocked** (ours): every turn in place (``|v| <= min_forward_m_s``), the policy's and the
    supervisor's own (front obstacle, contact turn, stuck escape), is swept with the polygon over the angle
    the robot would turn in ``turn_window_s`` plus its braking at ``rot_accel_rad_s2``. If a corner would
@@ -573,8 +573,13 @@ class SafetySupervisor:
             return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
         self._turn_sign = 0.0
         if self._stuck(t):
-            ahead = self._free(sweep, 0.1, 0.0) + p.footprint.front
-            cmd = (0.0, p.escape_turn) if ahead < 2 * p.front_min_m else (p.escape_speed, 0.0)
+            # Straight out only if the whole drive and the stop after it are free (GDAE tests 2 x its front
+            # threshold, which is off here: tied to it, every escape drove straight, and one at a wall
+            # 0.3 m ahead moved 0.09 m before the envelope stopped it, eight times over 300 s, the
+            # policy's turn chattering left and right in between; building_7000038 task 1).
+            drive = p.escape_speed * p.escape_s
+            room = self._free(sweep, p.escape_speed, 0.0) - drive
+            cmd = (p.escape_speed, 0.0) if self._braking_speed(room) >= p.escape_speed else (0.0, p.escape_turn)
             self._manoeuvre = ("stuck_escape", t + p.escape_s, cmd)
             self._history.clear()
             return "stuck", cmd
