@@ -47,8 +47,8 @@ precedence (the first that fires decides; every override is reported with its re
    free before it is chosen) that leave the asked turn freest. Measured without it: three
    generalisation missions stood 370-400 s nosed into a corner or a T, two ending unreachable.
 6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
-   ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or
-   turn if that drive and its stop are not free, for ``escape_s``.
+   ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or,
+   if that drive and its stop are not free, turn where a turn is free, for ``escape_s``.
 7. **Turn blocked** (ours): every turn in place (``|v| <= min_forward_m_s``), the policy's and the
    supervisor's own (front obstacle, contact turn, stuck escape), is swept with the polygon over the angle
    the robot would turn in ``turn_window_s`` plus its braking at ``rot_accel_rad_s2``. If a corner would
@@ -573,17 +573,31 @@ class SafetySupervisor:
             return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
         self._turn_sign = 0.0
         if self._stuck(t):
-            # Straight out only if the whole drive and the stop after it are free (GDAE tests 2 x its front
-            # threshold, which is off here: tied to it, every escape drove straight, and one at a wall
-            # 0.3 m ahead moved 0.09 m before the envelope stopped it, eight times over 300 s, the
-            # policy's turn chattering left and right in between; building_7000038 task 1).
-            drive = p.escape_speed * p.escape_s
-            room = self._free(sweep, p.escape_speed, 0.0) - drive
-            cmd = (p.escape_speed, 0.0) if self._braking_speed(room) >= p.escape_speed else (0.0, p.escape_turn)
+            cmd = self._escape(sweep)
             self._manoeuvre = ("stuck_escape", t + p.escape_s, cmd)
             self._history.clear()
             return "stuck", cmd
         return "", action
+
+    def _escape(self, sweep: _Sweep) -> tuple[float, float]:
+        """GDAE's freeze escape: straight out if the whole drive and the stop after it are free, else a
+        turn in place toward the side it is free to, else straight all the same (the envelope lets it go
+        as far as is free).
+
+        Why not GDAE's test (turn when the front is within twice its front threshold): that rule is off
+        here, and tied to it every escape drove straight; one at a wall 0.3 m ahead moved 0.09 m before
+        the envelope stopped it, eight times over 300 s, the policy's turn chattering left and right in
+        between (building_7000038 task 1). Turning only where the turn is free keeps the old way out of a
+        wedge whose every turn is blocked (building_7000027 task 1 stood 150 s that way)."""
+        p = self.p
+        drive = p.escape_speed * p.escape_s
+        if self._braking_speed(self._free(sweep, p.escape_speed, 0.0) - drive) >= p.escape_speed:
+            return (p.escape_speed, 0.0)
+        angle = p.escape_turn * p.escape_s
+        for side in (1.0, -1.0):
+            if sweep.free_turn(side, angle, p.arc_step_m) >= angle:
+                return (0.0, side * p.escape_turn)
+        return (p.escape_speed, 0.0)
 
     def _guard_turn(self, command: tuple[float, float], state: RobotState, sweep: _Sweep, *,
                     front_blocked: bool = False) -> tuple[tuple[float, float], bool]:

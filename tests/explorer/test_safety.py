@@ -170,13 +170,15 @@ def test_stuck_robot_escapes() -> None:
     assert any(e is not None and e.rule == "stuck" for e in rules)
 
 
-@pytest.mark.parametrize("front, escape", [(5.0, "drive"), (0.55, "turn")])
-def test_a_stuck_robot_drives_out_only_where_the_drive_is_free(front: float, escape: str) -> None:
+@pytest.mark.parametrize("scan, escape", [(open_scan(), "drive"), (open_scan(front=0.55), "turn"),
+                                          (corridor_scan(0.3, end=0.55), "drive")])
+def test_a_stuck_robot_drives_out_only_where_the_drive_is_free(scan: Scan, escape: str) -> None:
     """With the default parameters (GDAE's front rule off), a robot that has stood 40 s while the policy
     chattered left and right escapes straight ahead in the open, and turns in place facing a wall: a drive
-    at it would be stopped by the envelope within centimetres."""
+    at it would be stopped by the envelope within centimetres. Wedged in a dead end too tight to turn in,
+    it drives all the same, for the envelope to let it go as far as is free."""
     s = SafetySupervisor(SafetyParams(accel_m_s2=100, rot_accel_rad_s2=100))
-    events = [s.filter(k * 0.1, (0.0, 0.15 if k % 2 else -0.15), _state(), open_scan(front=front), (0, 0, 0))[1]
+    events = [s.filter(k * 0.1, (0.0, 0.15 if k % 2 else -0.15), _state(), scan, (0, 0, 0))[1]
               for k in range(400)]
     stuck = [e for e in events if e is not None and e.rule == "stuck"]
     assert stuck
