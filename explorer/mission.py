@@ -297,26 +297,28 @@ class Mission:
         q = scan_points_in_robot(scan, self.mount)
         if p.mover_margin_m <= 0:
             return np.zeros(len(q), dtype=bool)
-        movers = self._seen_through(scan).copy()
-        near = np.hypot(q[:, 0], q[:, 1]) <= self.supervisor.mover_reach_m
+        d = np.hypot(q[:, 0], q[:, 1])
+        near = d <= self.supervisor.mover_reach_m
+        movers = self._seen_through(scan, near & (d > self.supervisor.mover_keep_out_m)).copy()
         if near.any():
             movers[near] |= self.grid.settled_free_around(_to_world(q[near], pose), MOVER_WALL_GAP_M)
         return movers
 
-    def _seen_through(self, scan: Scan) -> np.ndarray:
-        """The scan's test for ``scan``'s returns, made once per scan, on the localiser's deskewed end
-        points at the matched pose of the sweep's middle: the raw scan seen from the pose now is off by
-        the sweep's smear and its delivery lag, 0.1-0.2 m at 3 m while turning, and flagged walls by the
-        dozen in a world with no one in it. A scan the localiser did not take in is not compared."""
+    def _seen_through(self, scan: Scan, asked: np.ndarray) -> np.ndarray:
+        """The scan's test for ``scan``'s returns (those ``asked``: the ones a flag can move), made once
+        per scan, on the localiser's deskewed end points at the matched pose of the sweep's middle: the raw
+        scan seen from the pose now is off by the sweep's smear and its delivery lag, 0.1-0.2 m at 3 m
+        while turning, and flagged walls by the dozen in a world with no one in it. A scan the localiser
+        did not take in is not compared."""
         seen_for, flags = self._scan_movers
         if seen_for is scan:
             return flags
+        flags = np.zeros(int(scan.valid.sum()), dtype=bool)
         sweep = self.localiser.last_sweep
-        if sweep is None or sweep.raw is not scan:
-            flags = np.zeros(int(scan.valid.sum()), dtype=bool)
-        else:
+        if sweep is not None and sweep.raw is scan:
             laser = laser_pose_in_world(sweep.pose, self.mount)
-            flags = self._recent_scans.movers(sweep.scan, _to_world(sweep.points, laser))
+            if asked.any():
+                flags[asked] = self._recent_scans.movers(sweep.scan, _to_world(sweep.points[asked], laser))
             self._recent_scans.add(sweep.scan, laser)
         self._scan_movers = (scan, flags)
         return flags

@@ -476,8 +476,13 @@ class SafetySupervisor:
         """How far from the centre (m) a return can still matter once brought ``mover_margin_m`` nearer:
         the sweep looks at returns within the arc horizon plus the body and its band. Farther returns
         need no mover flag."""
-        p = self.p
-        return p.arc_horizon_m + p.footprint.circumradius + p.clearance_m + p.mover_margin_m
+        return self.p.arc_horizon_m + self.mover_keep_out_m + self.p.mover_margin_m
+
+    @property
+    def mover_keep_out_m(self) -> float:
+        """How near the centre (m) a flagged return is never brought (:func:`bring_movers_nearer`): the
+        body's reach and its band, so a flag never blocks a turn in place. Nearer returns need no flag."""
+        return self.p.footprint.circumradius + self.p.clearance_m
 
     def filter(self, t: float, action: tuple[float, float], state: RobotState, scan: Scan | None,
                pose: Pose2, movers: np.ndarray | None = None) -> tuple[tuple[float, float], SafetyEvent | None]:
@@ -494,7 +499,7 @@ class SafetySupervisor:
         p = self.p
         points = scan_points_in_robot(scan, self.laser_mount) if scan is not None else np.zeros((0, 2))
         if movers is not None and p.mover_margin_m > 0:
-            points = bring_movers_nearer(points, movers, p.mover_margin_m, p.footprint.circumradius + p.clearance_m)
+            points = bring_movers_nearer(points, movers, p.mover_margin_m, self.mover_keep_out_m)
         sweep = _Sweep(points, p.footprint, p.clearance_m, p.arc_horizon_m)
         rule, command = self._rules(t, action, state, scan, sweep, pose)
         request, blocked = self._guard_turn(command if rule else action, state, sweep,

@@ -142,5 +142,5 @@ def test_in_a_mission_with_no_one_about_no_return_is_seen_through(monkeypatch: p
     monkeypatch.setattr(RecentScans, "movers", counting)
     world, tasks = load_world("dev", "hospital_section")
     run_task(world, next(t for t in tasks if t["id"] == 3), "idle", OnnxPolicy(), time_limit_s=15.0)
-    assert len(compared) > 100 and sum(compared) > 20_000
+    assert len(compared) > 100 and sum(compared) > 10_000  # returns within the reach a flag matters in
     assert sum(flagged) == 0
