@@ -270,13 +270,17 @@ def _recover(bag: Path) -> Path:
 def _check_recovered(out: Path, kill_ns: int) -> Counter[str]:
     counts = _counts_rosbags(out)
     assert counts["/scan"] > 0 and counts["/odom"] > 0 and counts["/tf_static"] == 1, dict(counts)
-    everything = sorted(t for topic in counts for t in _times(out, topic))
+    # The run's control cycles start with its first scan, and /odom and /scan with them. The laser's start
+    # before that (seconds, on a loaded machine) lies between the bag's /tf_static and the first cycle,
+    # so the start is judged from the first cycle: a first chunk lost takes /tf_static with it (counted
+    # above), and a later one leaves a hole (below).
+    first_cycle = min(_times(out, "/odom")[0], _times(out, "/scan")[0])
     for topic, period_s in (("/scan", 0.1), ("/odom", 0.1)):
         times = _times(out, topic)
         assert times == sorted(times)
         gaps = np.diff(times) / 1e9
         assert gaps.max() < 5 * period_s, f"{topic}: a hole of {gaps.max():.2f} s in the recovered bag"
-        assert (times[0] - everything[0]) / 1e9 < 1.0, f"{topic}: the start of the run is missing"
+        assert (times[0] - first_cycle) / 1e9 < 1.0, f"{topic}: the start of the run is missing"
         lost = (kill_ns - times[-1]) / 1e9
         assert -0.2 < lost <= MAX_LOSS_S, f"{topic}: the last {lost:.2f} s before the kill are lost"
         covered = (times[-1] - times[0]) / 1e9
