@@ -21,8 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
-
-Pose2 = tuple[float, float, float]
+from p3dx_driver.odometry.frames import Pose2, compose
 
 #: How far back the scan's test looks (s). A walker at 1 m/s has moved 0.5 m in that time, well past the
 #: margin; a scan much older would compare against a pose whose relative error has grown.
@@ -41,10 +40,7 @@ MIN_NEIGHBOUR_BEAMS = 2
 
 def laser_pose_in_world(pose: Pose2, mount: Pose2) -> Pose2:
     """The scanner's pose in the world, from the robot's pose and the scanner's mount on it."""
-    x, y, yaw = pose
-    mx, my, mth = mount
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (x + c * mx - s * my, y + s * mx + c * my, yaw + mth)
+    return compose(pose, mount)
 
 
 def seen_through_earlier(points: np.ndarray, earlier: Scan, earlier_laser_pose: Pose2,

@@ -742,8 +742,8 @@ class SafetySupervisor:
     def _braking_turn(self, v_to: float, w: float, moving: float, state: RobotState, sweep: _Sweep,
                       sign: float) -> float:
         """The turn rate to send with a speed ``v_to`` below the ``moving`` one (both along the travel
-        direction ``sign``), so that braking keeps the
-        robot on the arc the envelope judged rather than spiralling in from it.
+        direction ``sign``), so that braking keeps the robot on the arc the envelope judged rather than
+        spiralling in from it.
 
         Why: the firmware brakes the speed and holds the turn rate, so the path tightens as the robot slows,
         toward a turn in place at its end, and its outer front corner swings out past the arc judged free.
@@ -767,7 +767,7 @@ class SafetySupervisor:
         for ``latency_s``, then falling at ``brake_m_s2``; the turn rate held as long, then ramping at
         ``rot_accel_rad_s2``."""
         p = self.p
-        dt = 0.02
+        dt = 0.02  # 1 cm of travel at 0.5 m/s: finer than the 0.02 m arc sampling at every speed below it
         n = max(1, math.ceil((p.latency_s + (moving - max(v_to, 0.0)) / p.brake_m_s2) / dt))
         t = dt * np.arange(1, n + 1)
         acting = np.maximum(t - p.latency_s, 0.0)
