@@ -31,7 +31,7 @@ from explorer.movers import RecentScans, laser_pose_in_world
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
-from explorer.safety import SafetyEvent, SafetyParams, SafetySupervisor, scan_points_in_robot
+from explorer.safety import HARD_STOP, SafetyEvent, SafetyParams, SafetySupervisor, scan_points_in_robot
 from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
@@ -253,7 +253,10 @@ class Mission:
                     select_due = decision is None
                 action = self._action(scan, pose, prev_action)
                 command, event = self.supervisor.filter(state.stamp, action, state, scan, pose, self._movers(scan, pose))
-                robot.drive(*command)
+                if event is not None and event.rule == HARD_STOP:
+                    robot.estop()
+                else:
+                    robot.drive(*command)
                 prev_action = np.array(command, dtype=float)
                 compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
                 # After the command: the work no command waits for, in the slack before the next SIP.

@@ -184,6 +184,9 @@ class SafetyEvent:
 #: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
 #: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
 _ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
+#: The rule of a cycle where the robot rolls too fast to stop on any arc at the SETA ramp: the command is
+#: (0, 0) and the mission sends it as ESTOP, the firmware's stop at its maximum deceleration.
+HARD_STOP = "hard_stop"
 #: The ARCOS server-information cycle (s): a command holds until the next SIP's cycle sends another.
 SIP_CYCLE_S = 0.1
 Move = tuple[float, float, float]  # a constant command held for a while: v (m/s), w (rad/s), seconds
@@ -469,6 +472,7 @@ class SafetySupervisor:
         self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
+        self._hard_stop = False  # this cycle: no arc is stoppable at the SETA ramp (see filter)
         self.events: list[SafetyEvent] = []
 
     @property
@@ -501,6 +505,7 @@ class SafetySupervisor:
         if movers is not None and p.mover_margin_m > 0:
             points = bring_movers_nearer(points, movers, p.mover_margin_m, self.mover_keep_out_m)
         sweep = _Sweep(points, p.footprint, p.clearance_m, p.arc_horizon_m)
+        self._hard_stop = False
         rule, command = self._rules(t, action, state, scan, sweep, pose)
         request, blocked = self._guard_turn(command if rule else action, state, sweep,
                                             front_blocked=rule in ("front_obstacle", "contact_turn"))
@@ -522,6 +527,8 @@ class SafetySupervisor:
             if alt[1] != 0.0 and abs(alt[0]) <= p.min_forward_m_s and self._turn_blocked(sweep, alt[1], state):
                 alt = (alt[0], 0.0)
             guarded, rule = alt, "turn_blocked"
+        if self._hard_stop:
+            guarded, rule = (0.0, 0.0), HARD_STOP
         self._last, self._last_t = guarded, t
         event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
         if event is not None:
@@ -735,6 +742,11 @@ class SafetySupervisor:
             caps = {c: cap_for(c) for c in (w, 0.0, 0.5 * w_max, -0.5 * w_max, w_max, -w_max)}
             safe = [c for c, c_cap in caps.items() if c_cap >= moving]
             w = min(safe, key=lambda c: abs(c - w)) if safe else max(caps, key=lambda c: caps[c])
+            # Rolling faster than any arc can stop from at the SETA ramp: only the firmware's ESTOP, at
+            # its maximum deceleration, may still stop it short (see filter).
+            rolling = sign * state.v
+            self._hard_stop |= rolling > self.p.min_forward_m_s and \
+                rolling > max(caps.values()) + self.p.steer_tolerance_m_s
             cap = caps[w]
         v_out = sign * cap if sign * v > cap else v
         return v_out, self._braking_turn(sign * v_out, w, moving, state, sweep, sign)

@@ -308,6 +308,14 @@ class P3dxRobot:
         self._setpoint = (0, 0)
         self._send(cmd.vel(0) + cmd.rvel(0))
 
+    def estop(self) -> None:
+        """Stop at the firmware's maximum deceleration (ESTOP), not the SETA ramp; the motors stay
+        enabled. AMRISim drops motion commands until the robot stands still, so this is a commitment to
+        a full stop (firmware_protocol.md)."""
+        self._require_link()
+        self._setpoint = (0, 0)
+        self._send(cmd.estop())
+
     def send_raw(self, packet: bytes) -> None:
         """Send a pre-built command packet (see :mod:`p3dx_driver.protocol.commands`)."""
         self._require_link()

@@ -46,6 +46,9 @@ BAUD_FALLBACK_S = 0.5
 #: Rate used by ESTOP (maximum deceleration), m/s^2 and rad/s^2.
 ESTOP_DECEL_M_S2 = 2.0
 ESTOP_DECEL_RAD_S2 = math.radians(500.0)
+#: Commands an ESTOP in progress drops until the robot stands still (AMRISim's ``eStopInProgress``).
+_MOTION_COMMANDS = frozenset({Command.VEL, Command.RVEL, Command.ROTATE, Command.VEL2, Command.MOVE,
+                              Command.HEAD, Command.DHEAD, Command.STOP})
 #: Motor power is cut for this long after a stall (CONFIG StallCount, 200 ms).
 STALL_COUNT_S = 0.2
 #: Stalls closer together than this are one continued contact, counted as one collision.
@@ -412,10 +415,12 @@ class ArcosEmulator:
             self.limits = replace(lim, max_rotvel_rad_s=min(math.radians(a), self.params.max_rotvel_rad_s))
         elif n == Command.SETO:
             self.odometry = replace_odometry(self.odometry)
+        elif n in _MOTION_COMMANDS and m.estop_braking:
+            pass  # as AMRISim: an ESTOP runs to a standstill, motion commands until then are dropped
         elif n == Command.VEL:
-            m.trans_target, m.wheel_targets, m.move_remaining, m.estop_braking = a / 1000.0, None, None, False
+            m.trans_target, m.wheel_targets, m.move_remaining = a / 1000.0, None, None
         elif n in (Command.RVEL, Command.ROTATE):
-            m.rot_target, m.wheel_targets, m.heading_target, m.estop_braking = math.radians(a), None, None, False
+            m.rot_target, m.wheel_targets, m.heading_target = math.radians(a), None, None
         elif n == Command.HEAD:
             m.heading_target, m.wheel_targets = float(wrap_angle(math.radians(a))), None
         elif n == Command.DHEAD:
@@ -492,6 +497,7 @@ class ArcosEmulator:
         if m.estop_braking:
             v = float(ramp(m.v, v_t, ESTOP_DECEL_M_S2, ESTOP_DECEL_M_S2, dt))
             w = float(ramp(m.w, w_t, ESTOP_DECEL_RAD_S2, ESTOP_DECEL_RAD_S2, dt))
+            m.estop_braking = v != 0.0 or w != 0.0  # done at a standstill: commands count again
         else:
             v = float(ramp(m.v, v_t, lim.trans_accel_m_s2, lim.trans_decel_m_s2, dt))
             w = float(ramp(m.w, w_t, lim.rot_accel_rad_s2, lim.rot_decel_rad_s2, dt))

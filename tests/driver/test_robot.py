@@ -278,3 +278,32 @@ def test_estop_flag_and_motor_cut(lockstep) -> None:
             state = robot.read_state()
         assert state.estop and not state.motors_enabled
         assert link.emulator.velocity == (0.0, 0.0)
+
+
+def test_estop_brakes_at_the_maximum_rate_and_drops_motion_commands_until_standstill(lockstep) -> None:
+    """ESTOP stops far sooner than the SETA ramp, and, as AMRISim does, a drive command sent while it
+    brakes is dropped: the robot comes to rest first. The driver resends its last setpoint as a keepalive
+    (as ARIA resends its actions' command every cycle), so the robot then moves on by itself."""
+    link = lockstep()
+    with P3dxRobot(link) as robot:
+        robot.handshake()
+        robot.enable_motors(True)
+        robot.drive(0.5, 0.0)
+        for _ in range(30):  # 3 s: up to speed at 0.3 m/s^2
+            robot.read_state()
+        assert link.emulator.velocity[0] == pytest.approx(0.5)
+        x0 = link.emulator.true_pose[0]
+        robot.estop()
+        robot.read_state()
+        robot.drive(0.5, 0.0)  # dropped: the ESTOP is still braking
+        speeds = []
+        for _ in range(3):
+            robot.read_state()
+            speeds.append(link.emulator.velocity[0])
+        stopped_at = link.emulator.true_pose[0]
+        assert 0.0 in speeds  # at rest within 0.4 s of the ESTOP, the drive sent meanwhile notwithstanding
+        # 0.5 m/s at the ESTOP rate: 6 cm and a cycle's latency; the SETA ramp would have needed 0.42 m
+        assert stopped_at - x0 < 0.5 * 0.1 + 0.5**2 / (2 * 2.0) + 0.02
+        for _ in range(10):
+            state = robot.read_state()
+        assert state.v > 0.2  # at a standstill commands count again: the keepalive's setpoint moves it

@@ -118,13 +118,17 @@ def test_a_goal_round_by_the_corridor_is_not_traded_for_a_node_by_a_tight_door(p
 
 
 @pytest.mark.parametrize("building, task_id, seconds",
-                         [("building_7000023", 0, 22.0), ("building_7000029", 1, 40.0), ("building_7000029", 0, 96.0)])
+                         [("building_7000023", 0, 22.0), ("building_7000029", 1, 40.0), ("building_7000029", 0, 96.0),
+                          ("building_7000019", 0, 92.0)])
 def test_a_walker_coming_head_on_is_not_touched(policy: OnnxPolicy, building: str, task_id: int, seconds: float) -> None:
     """Three generalisation contacts: a walker came head on (one turning back at its path's end) while the
     robot ran at 0.5 m/s. The envelope, braking for where the walker was, fired 0.84 m off, and the robot
     was still rolling when the walker stopped for it (at 15 s, 24 s and 94.7 s). Braked for as a mover, it
     is not touched. The third walker paces 1.4 m in the robot's view, so the map never sees its cells long
-    free: only the scan's test (a return where half a second ago the beams reached beyond) flags it."""
+    free: only the scan's test (a return where half a second ago the beams reached beyond) flags it. The
+    fourth turned back 1.7 m ahead and walked at the robot at 0.93 m/s: braked for at once, the robot still
+    needed 1.7 s to stop at the SETA ramp and rolled into it (at 89 s); the hard stop (ESTOP) stops it in
+    time."""
     world, tasks = generalisation_world(building)
     task = next(t for t in tasks if t["id"] == task_id)
     rec = run_task(world, task, "idle", policy, time_limit_s=seconds)

@@ -212,16 +212,25 @@ def _stop_distance(p: SafetyParams, v: float) -> float:
 def test_a_robot_still_rolling_is_judged_at_its_real_speed_and_turn_rate(sip_w: float) -> None:
     """The policy asks for 0.45 m/s, but the SIP says the robot still moves at 0.5 m/s toward a wall 0.8 m
     off: the command is changed, and the speed sent can stop short of the wall both on the arc commanded
-    and on the arc the robot is on now (its turn rate lags the command), or, where none of the arcs
-    tried allows that, is the slowest of them."""
+    and on the arc the robot is on now (its turn rate lags the command); where the robot rolls too fast
+    for every arc tried, it is a hard stop (the firmware's ESTOP)."""
     p = SafetyParams(**GDAE, accel_m_s2=100, rot_accel_rad_s2=100, clearance_m=0.05)
     scan = corridor_scan(3.0, end=0.8)
     cmd, ev = SafetySupervisor(p).filter(0.0, (0.45, 0.0), _state(v=0.5, w=sip_w), scan, (0, 0, 0))
-    assert ev is not None and ev.rule == "braking_envelope" and cmd != (0.45, 0.0)
+    assert ev is not None and cmd != (0.45, 0.0)
     pts = scan_points_in_robot(scan, (0.0, 0.0, 0.0))
-    free = min(free_arc_length(pts, 0.5, w, p.footprint, p.clearance_m, p.arc_horizon_m, p.arc_step_m,
-                               p.arc_max_turn_rad) for w in {cmd[1], sip_w})
-    assert _stop_distance(p, cmd[0]) <= free - p.stop_margin_m + 1e-9
+
+    def free(*ws: float) -> float:
+        return min(free_arc_length(pts, 0.5, w, p.footprint, p.clearance_m, p.arc_horizon_m, p.arc_step_m,
+                                   p.arc_max_turn_rad) for w in ws)
+
+    if ev.rule == "hard_stop":
+        assert cmd == (0.0, 0.0)
+        assert all(_stop_distance(p, 0.5 - p.steer_tolerance_m_s) > free(w, sip_w) - p.stop_margin_m
+                   for w in (0.0, 0.5, -0.5, 1.0, -1.0))
+    else:
+        assert ev.rule == "braking_envelope"
+        assert _stop_distance(p, cmd[0]) <= free(cmd[1], sip_w) - p.stop_margin_m + 1e-9
 
 
 def test_driving_along_a_wall_already_close_is_allowed() -> None:
@@ -450,9 +459,23 @@ def test_by_default_a_wall_ahead_is_braked_for_without_stop_and_turn() -> None:
     override, but the braking envelope still caps the speed so the robot can stop short of it."""
     s = SafetySupervisor()
     scan = corridor_scan(3.0, end=0.6)
-    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.5), scan, (0, 0, 0))
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.2), scan, (0, 0, 0))
     assert ev is not None and ev.rule == "braking_envelope"
     assert cmd[0] < 0.5
+
+
+@pytest.mark.parametrize("end, rule", [(0.6, "hard_stop"), (0.85, "braking_envelope"), (3.0, None)])
+def test_a_robot_rolling_too_fast_to_stop_at_the_ramp_is_hard_stopped(end: float, rule: str | None) -> None:
+    """At 0.5 m/s the SETA ramp needs 0.6 m to stop. A corridor's end wall 0.6 m ahead of the centre
+    (0.36 m of room) leaves no arc to brake on: a hard stop, which the mission sends as ESTOP. At 0.85 m
+    the envelope brakes on the arc; at 3 m nothing is changed."""
+    s = SafetySupervisor()
+    cmd, ev = s.filter(0.0, (0.5, 0.0), _state(v=0.5), corridor_scan(3.0, end=end), (0, 0, 0))
+    assert (ev.rule if ev is not None else None) == rule
+    if rule == "hard_stop":
+        assert cmd == (0.0, 0.0)
+    elif rule == "braking_envelope":
+        assert 0.0 < cmd[0] < 0.5
 
 
 def jamb_scan() -> Scan:
