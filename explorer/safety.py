@@ -153,6 +153,12 @@ class SafetyParams:
     # A turn held up: the to and fro of the turn guard's creeps and the envelope's straightened arcs spans
     # up to 0.22 m (measured), so staying within this of where the clock started is no progress
     turn_stall_progress_m: float = 0.3
+    # Held back: the policy's forward motion refused in this share of the cycles over ``held_s`` while the
+    # robot stays within ``turn_stall_progress_m``: take the free arc nearest the policy's for ``held_drive_s``
+    held_s: float = 8.0
+    held_share: float = 0.25
+    held_speed_m_s: float = 0.2
+    held_drive_s: float = 2.0
     stuck_window_s: float = 40.0  # GDAE freeze_rate 400 iterations at 10 Hz
     stuck_std_m: float = 0.16  # GDAE stddev_threshold
     escape_s: float = 0.8  # GDAE: 8 steps
@@ -469,6 +475,7 @@ class SafetySupervisor:
         self._history: deque[tuple[float, float, float]] = deque()  # t, x, y relative to _ref
         self._progress: tuple[float, float, float, float] | None = None  # t, x, y, yaw of the last progress
         self._turn_progress: tuple[float, float, float, float, float] | None = None  # t, x, y, yaw, sign
+        self._held: list[float] | None = None  # t, x, y where the clock started; cycles, refused, last asked w
         self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
@@ -529,6 +536,7 @@ class SafetySupervisor:
             guarded, rule = alt, "turn_blocked"
         if self._hard_stop:
             guarded, rule = (0.0, 0.0), HARD_STOP
+        self._count_held(t, action, guarded, pose)
         self._last, self._last_t = guarded, t
         event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
         if event is not None:
@@ -584,6 +592,13 @@ class SafetySupervisor:
                 self._turn_sign = math.copysign(1.0, w) if abs(w) > 0.1 else self._open_side(scan)
             return "front_obstacle", (0.0, self._turn_sign * p.turn_speed)
         self._turn_sign = 0.0
+        if self._held_back(t):
+            # Tried every cycle until one is free: the policy's swings pass headings where one is.
+            cmd = self._nearest_free_arc(sweep, self._held[5])
+            if cmd is not None:
+                self._held = None
+                self._manoeuvre = ("held_back", t + p.held_drive_s, cmd)
+                return "held_back", cmd
         if self._stuck(t):
             cmd = self._escape(sweep)
             self._manoeuvre = ("stuck_escape", t + p.escape_s, cmd)
@@ -872,6 +887,41 @@ class SafetySupervisor:
             self._turn_progress = (t, x, y, yaw, sign)
             return False
         return t - last[0] >= p.wedge_s
+
+    def _count_held(self, t: float, action: tuple[float, float], sent: tuple[float, float], pose: Pose2) -> None:
+        """Count the cycles since the robot was last ``turn_stall_progress_m`` from where the clock started,
+        and those in which the policy asked to go forward and the command sent did not (and the policy's
+        turn then)."""
+        p = self.p
+        x, y = float(pose[0]), float(pose[1])
+        h = self._held
+        if h is None or math.hypot(x - h[1], y - h[2]) > p.turn_stall_progress_m:
+            h = self._held = [t, x, y, 0.0, 0.0, 0.0]
+        h[3] += 1.0
+        if float(action[0]) > p.min_forward_m_s and abs(sent[0]) <= p.min_forward_m_s:
+            h[4] += 1.0
+            h[5] = float(action[1])
+
+    def _held_back(self, t: float) -> bool:
+        """Has the robot stayed put for ``held_s``, its forward motion refused in ``held_share`` of the
+        cycles? Why a test of its own: the policy can take turns between a forward arc the envelope refuses
+        (it turns in place instead) and a turn back the other way, each for a second; the wedge and the
+        turn-stall clocks restart at every flip. Measured: building_7000027 task 1 swung between 92 and 116
+        deg in a 0.7 m gap for 50 s, while the straight way through, at 86-94 deg, was free, then gave up."""
+        h = self._held
+        return h is not None and t - h[0] >= self.p.held_s and h[4] >= self.p.held_share * h[3]
+
+    def _nearest_free_arc(self, sweep: _Sweep, w: float) -> tuple[float, float] | None:
+        """The forward arc at ``held_speed_m_s`` whose turn rate is nearest ``w`` of those along which the
+        robot can drive ``held_drive_s`` and stop clear of the band, or None."""
+        p = self.p
+        v = p.held_speed_m_s
+        travel = v * p.held_drive_s + p.stop_margin_m
+        rates = np.linspace(-p.w_max, p.w_max, 21)
+        for rate in sorted(rates.tolist(), key=lambda r: (abs(r - w), abs(r))):
+            if self._free(sweep, v, rate) >= travel:
+                return (v, rate)
+        return None
 
     def _make_room(self, sweep: _Sweep, w: float) -> list[tuple[str, float, tuple[float, float]]]:
         """Steps (rule, seconds, command) that free the turn toward the sign of ``w``: up to two slow

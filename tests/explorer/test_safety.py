@@ -572,3 +572,56 @@ def test_braking_with_a_turn_asked_holds_the_judged_arc() -> None:
             assert cmd == asked or cmd == (asked[0], pytest.approx(scaled)), (angle, rng, cmd)
             outcomes["held the arc" if cmd != asked else "as asked"] += 1
     assert outcomes["held the arc"] >= 3 and outcomes["as asked"] >= 3, outcomes
+
+
+def passage_world() -> World:
+    """5 x 5 m: a long wall at x 1.50-1.65 m and a block at x 2.35-2.90, y 3.0-3.4 m beside it, which
+    leave a 0.7 m passage 0.4 m deep (the shape of the building_7000027 wedge)."""
+    grid = np.full((100, 100), FREE, dtype=np.int8)
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, [0, -1]] = OCCUPIED
+    grid[:, 30:33] = OCCUPIED
+    grid[60:68, 47:58] = OCCUPIED
+    return World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
+
+
+def _drive_a_dithering_policy(start: tuple[float, float, float], params: SafetyParams) -> tuple[float, int, set]:
+    """30 s of a policy that asks forward-left until the heading reaches 115 deg, then turns right in
+    place until it is below 97 deg, and again (what the ONNX policy did in the passage's mouth), through
+    the lockstep byte path. Returns the farthest true y reached, the collisions and the rules fired."""
+    site = Site(passage_world(), EmulatorConfig(start_pose=start))
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
+    laser.start()
+    supervisor = SafetySupervisor(params)
+    robot.enable_motors(True)
+    scan, left, farthest, rules = None, True, start[1], set()
+    for _ in range(300):
+        state = robot.read_state()
+        scan = laser.poll() or scan
+        heading = math.degrees(site.robot.true_pose[2])
+        left = heading < 115.0 if left else heading <= 97.0
+        action = (0.5, 0.92) if left else (0.0, -1.0)
+        command, event = supervisor.filter(state.stamp, action, state, scan, (state.x, state.y, state.yaw))
+        if event is not None:
+            rules.add(event.rule)
+        robot.drive(*command)
+        farthest = max(farthest, site.robot.true_pose[1])
+    laser.close()
+    robot.close()
+    return farthest, site.robot.collisions, rules
+
+
+@pytest.mark.parametrize("start", [(2.02, 2.8, math.radians(106)), (2.05, 2.85, math.radians(110))])
+def test_a_policy_swinging_in_a_passage_mouth_is_taken_through_on_the_nearest_free_arc(start) -> None:
+    """The policy's forward-left arc is refused (the envelope turns it in place instead) and its turn back
+    right is swung back again, so the heading swings between 97 and 115 deg and the robot stays in the
+    mouth, though at 90 deg the way through is free. After ``held_s`` the supervisor drives the free arc
+    nearest the policy's: through, without a contact. With the rule off it stays in the mouth."""
+    farthest, collisions, rules = _drive_a_dithering_policy(start, SafetyParams())
+    assert "held_back" in rules and collisions == 0
+    assert farthest > 3.5  # the centre past the block's far side (3.4 m)
+    stays, _, _ = _drive_a_dithering_policy(start, SafetyParams(held_s=math.inf))
+    assert stays < 3.4
