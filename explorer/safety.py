@@ -46,6 +46,14 @@ precedence (the first that fires decides; every override is reported with its re
    and fro): make room with up to two slow moves (a turn in place, an arc, a straight creep; each swept
    free before it is chosen) that leave the asked turn freest. Measured without it: three
    generalisation missions stood 370-400 s nosed into a corner or a T, two ending unreachable.
+   **Held back** (ours): over ``held_s`` the robot has stayed within ``turn_stall_progress_m`` of where the
+   clock started and the command sent refused the policy's forward motion in ``held_share`` of the
+   cycles: drive the forward arc nearest the policy's last refused turn rate that is free for
+   ``held_drive_s`` at ``held_speed_m_s`` and the stop after it, tried each cycle until one is. Blind to
+   the direction the policy asks, so a policy that swings between a refused forward arc and a turn back
+   cannot restart it. Measured without it: building_7000027 task 1 stood 50 s in the mouth of a 0.7 m
+   passage, its heading swinging 92-116 deg while the way through at 86-94 deg was free, and the run
+   ended unreachable.
 6. **Stuck** (GDAE's freeze detection, in seconds rather than loop iterations): positions over the last
    ``stuck_window_s`` with a standard deviation under ``stuck_std_m`` in x and y: drive out straight, or,
    if that drive and its stop are not free, turn where a turn is free, for ``escape_s``.
