@@ -51,8 +51,11 @@ class LocaliserParams:
     #: beam times (which cannot be deskewed) is then neither matched nor mapped.
     max_match_turn_rad_s: float = 0.35
     #: The same limit for scans deskewed with their beam times: the residual smear is odometry's error over
-    #: one sweep, so only a turn faster than the robot's own limit is left out.
-    max_deskewed_turn_rad_s: float = 0.6
+    #: one sweep, so only a turn faster than the robot's own limit (1 rad/s) is left out. Measured at 0.6:
+    #: the first match after a fast turn met a map drawn from a few scans seen from elsewhere and could be
+    #: a degree off, and the map kept it (building_7000028 task 0 arrived 0.90 m off by a 1.5 deg error
+    #: from its first turn); at 1.2 the generalisation set's worst APE fell from 1.30 % to 0.95 %.
+    max_deskewed_turn_rad_s: float = 1.2
     #: Error the EKF does not model, per metre driven since the last match that fixed the whole pose: a
     #: wheel radius off by 1 % is a 1 % error along the way, which the EKF's white odometry noise
     #: understates by a factor that grows with the distance (it averages out; a radius error does not).

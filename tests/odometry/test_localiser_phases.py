@@ -39,3 +39,52 @@ def test_match_scan_leaves_the_map_to_maintain() -> None:
     result = loc.match_scan(_room_scan(0.1))  # matched against the field built from the first scan
     assert result is not None and result.accepted, result
     assert math.hypot(*loc.pose[:2]) < 0.02
+
+
+def test_scans_swept_in_a_fast_turn_are_matched_and_mapped() -> None:
+    """Through the lockstep byte path (ARCOS SIPs, the emulated RPLIDAR with its beam times): a turn in
+    place at 1 rad/s, the policy's usual rate, for 200 degrees. Each scan, deskewed with the wheel
+    odometry over its sweep, is matched and mapped; the heading ends within 0.5 degree of the truth.
+
+    Why: the first match after a turn that was left to odometry meets a map drawn from a few scans seen
+    from elsewhere, and can be a degree off; the map then keeps that error (measured: building_7000028
+    task 0 arrived 0.90 m from the goal by a 1.5 degree heading error from its first turn)."""
+    from p3dx_driver.clock import FakeClock
+    from p3dx_driver.emulator.arcos_robot import EmulatorConfig
+    from p3dx_driver.emulator.site import Site
+    from p3dx_driver.lasers.open_laser import open_laser
+    from p3dx_driver.robot import P3dxRobot
+    from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
+    from p3dx_driver.sim.world import World
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    grid = np.full((100, 140), FREE, dtype=np.int8)  # 7 x 5 m with a wall stub and a pillar
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, [0, -1]] = OCCUPIED
+    grid[0:40, 90:94] = OCCUPIED
+    grid[70:76, 30:36] = OCCUPIED
+    site = Site(World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0))), EmulatorConfig(start_pose=(2.5, 2.5, 0.0)))
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
+    laser.start()
+    p = robot.params
+    loc = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad))
+    robot.enable_motors(True)
+    in_turn = 0
+    for k in range(80):  # 2 s still, 3.5 s turning, 2.5 s to stop and settle
+        state = robot.read_state()
+        loc.on_state(state)
+        scan = laser.poll()
+        if scan is not None:
+            before = loc.matches_accepted
+            loc.on_scan(scan)
+            in_turn += int(abs(state.w) > 0.9) * (loc.matches_accepted - before)
+        robot.drive(0.0, 1.0 if 20 <= k < 55 else 0.0)
+    laser.close()
+    robot.close()
+    true_yaw = site.robot.true_pose[2]
+    assert math.degrees(true_yaw) > 170 or math.degrees(true_yaw) < -150  # it did turn some 200 degrees
+    assert in_turn >= 10
+    assert abs(math.degrees(math.remainder(loc.pose[2] - true_yaw, math.tau))) < 0.5
