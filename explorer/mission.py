@@ -76,6 +76,11 @@ class MissionConfig:
     #: closer for ``settle_s`` (a goal by a wall): see :class:`_Arrival`. The policy was trained to 0.3 m.
     arrival_depth_m: float = 0.3
     settle_s: float = 4.0
+    #: A waypoint more than ``align_above_rad`` off the heading is turned to in place at ``align_rate_rad_s``
+    #: until it is within ``align_below_rad``; the policy drives from there (see :meth:`Mission._action`).
+    align_above_rad: float = 1.75
+    align_below_rad: float = 0.6
+    align_rate_rad_s: float = 1.0
 
 
 @dataclass
@@ -189,6 +194,7 @@ class Mission:
         self.memory: NodeMemory | None = None
         self.on_cycle = on_cycle
         self.last_decision: Decision | None = None
+        self._aligning = 0.0  # the sign of the turn in place toward a waypoint behind, 0 when none
         self._stop_requested = False
         self._recent_scans = RecentScans()
         self._scan_movers: tuple[Scan | None, np.ndarray] = (None, np.zeros(0, dtype=bool))
@@ -338,6 +344,16 @@ class Mission:
         if d.outcome is Outcome.SEARCHING:
             return (0.0, 0.3)
         target = d.waypoint if d.waypoint is not None else self.config.goal
+        cfg = self.config
+        bearing = math.remainder(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2], math.tau)
+        if abs(bearing) > (cfg.align_below_rad if self._aligning else cfg.align_above_rad):
+            # Why not the policy: asked for a waypoint behind it, it drives a forward circle at full turn
+            # rate (0.5 m/s, 1 rad/s), 1.6 m of travel for a half turn, and the circle carries it off the
+            # corner its path turns at (measured: hospital_narrow task 2 circled 25 s by its start room's
+            # door, its path leg behind it each time it came round).
+            self._aligning = self._aligning or math.copysign(1.0, bearing)
+            return (0.0, self._aligning * cfg.align_rate_rad_s)
+        self._aligning = 0.0
         return self.policy.act(scan, np.asarray(pose), np.asarray(target, dtype=float), prev_action)
 
     def _device_seconds(self) -> float:
