@@ -226,3 +226,17 @@ def test_a_goal_inside_a_wall_ends_unreachable_with_its_reason(policy: OnnxPolic
     assert rec["outcome"] == "unreachable", (rec["outcome"], rec["reason"])
     assert rec["reason"]
     assert rec["collisions"] == 0
+
+
+def test_a_goal_behind_the_start_is_turned_to_in_place(policy: OnnxPolicy) -> None:
+    """An open 7 m x 4 m room, the goal 3.5 m straight behind the start. Left to the policy, a waypoint
+    behind is a forward circle at full turn rate before it heads for the goal (3.78 m driven, measured);
+    turned to in place first, the drive is about the straight line (3.36 m, inside the arrival radius)."""
+    grid = np.full((80, 140), FREE, dtype=np.int8)
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, [0, -1]] = OCCUPIED
+    world = World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
+    task = {"id": 0, "start": [5.0, 2.0], "start_yaw": 0.0, "goal": [1.5, 2.0], "optimal_m": 3.5}
+    rec = run_task(world, task, "idle", policy, time_limit_s=60.0)
+    assert rec["reached"] and rec["collisions"] == 0, rec["outcome"]
+    assert rec["path_m"] < task["optimal_m"] + 0.2, rec["path_m"]
