@@ -2,8 +2,8 @@
 
 Each cycle: read the SIP (which paces the loop at the robot's 10 Hz) and the newest scan; update the
 EKF (odometry, gyro, scan match); fold the scan into the node memory and decide whether a new target is
-due; build the policy state toward the current waypoint; run the ONNX policy; pass its action through
-the safety supervisor; send the command. Then, with the command on its way, the work no command waits
+due; build the policy state toward the current waypoint; run the ONNX policy (or, for a waypoint behind
+the robot, turn in place toward it); pass the action through the safety supervisor; send the command. Then, with the command on its way, the work no command waits
 for: the scan is added to the map, the matcher's field refreshed, and, when due, the global layer (IDLE
 or nearest frontier, backtracking through the planner) chooses the next waypoint, which steers from the
 next cycle on. That keeps the SIP-to-command path to a few milliseconds while a plan across a large map
