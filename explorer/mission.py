@@ -3,8 +3,8 @@
 Each cycle: read the SIP (which paces the loop at the robot's 10 Hz) and the newest scan; update the
 EKF (odometry, gyro, scan match); fold the scan into the node memory and decide whether a new target is
 due; build the policy state toward the current waypoint; run the ONNX policy (or, for a waypoint behind
-the robot, turn in place toward it); pass the action through the safety supervisor; send the command. Then, with the command on its way, the work no command waits
-for: the scan is added to the map, the matcher's field refreshed, and, when due, the global layer (IDLE
+the robot, turn in place toward it); pass the action through the safety supervisor; send the command.
+Then, with the command on its way, the work no command waits for: the scan is added to the map, the matcher's field refreshed, and, when due, the global layer (IDLE
 or nearest frontier, backtracking through the planner) chooses the next waypoint, which steers from the
 next cycle on. That keeps the SIP-to-command path to a few milliseconds while a plan across a large map
 takes tens, as a planner thread would, but deterministically. The same code drives a real robot,
@@ -31,6 +31,7 @@ from explorer.movers import RecentScans, laser_pose_in_world
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
+from explorer.policy.state import waypoint_in_robot_frame
 from explorer.safety import HARD_STOP, SafetyEvent, SafetyParams, SafetySupervisor, scan_points_in_robot
 from p3dx_driver.errors import ConnectionLost
 from p3dx_driver.lasers.client_base import LaserClient
@@ -345,7 +346,7 @@ class Mission:
             return (0.0, 0.3)
         target = d.waypoint if d.waypoint is not None else self.config.goal
         cfg = self.config
-        bearing = math.remainder(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2], math.tau)
+        bearing = float(waypoint_in_robot_frame(np.asarray(pose), np.asarray(target, dtype=float))[1])
         if abs(bearing) > (cfg.align_below_rad if self._aligning else cfg.align_above_rad):
             # Why not the policy: asked for a waypoint behind it, it drives a forward circle at full turn
             # rate (0.5 m/s, 1 rad/s), 1.6 m of travel for a half turn, and the circle carries it off the

@@ -185,6 +185,19 @@ class SafetyParams:
     rot_accel_rad_s2: float = 2.0  # also the rotational braking a turn in place is swept with
 
 
+@dataclass(slots=True)
+class _HeldClock:
+    """The held-back rule's clock: where and when it started, the cycles since, those in which the
+    policy's forward motion was refused, and the turn it asked for in the last of them."""
+
+    since: float
+    x: float
+    y: float
+    cycles: int = 0
+    refused: int = 0
+    asked_w: float = 0.0
+
+
 @dataclass(frozen=True, slots=True)
 class SafetyEvent:
     """One override of the policy's action."""
@@ -483,7 +496,7 @@ class SafetySupervisor:
         self._history: deque[tuple[float, float, float]] = deque()  # t, x, y relative to _ref
         self._progress: tuple[float, float, float, float] | None = None  # t, x, y, yaw of the last progress
         self._turn_progress: tuple[float, float, float, float, float] | None = None  # t, x, y, yaw, sign
-        self._held: list[float] | None = None  # t, x, y where the clock started; cycles, refused, last asked w
+        self._held: _HeldClock | None = None
         self._ref, self._sums, self._updates = (0.0, 0.0), [0.0, 0.0, 0.0, 0.0], 0
         self._last = (0.0, 0.0)
         self._last_t: float | None = None
@@ -602,7 +615,7 @@ class SafetySupervisor:
         self._turn_sign = 0.0
         if self._held_back(t):
             # Tried every cycle until one is free: the policy's swings pass headings where one is.
-            cmd = self._nearest_free_arc(sweep, self._held[5])
+            cmd = self._nearest_free_arc(sweep, self._held.asked_w)
             if cmd is not None:
                 self._held = None
                 self._manoeuvre = ("held_back", t + p.held_drive_s, cmd)
@@ -903,12 +916,12 @@ class SafetySupervisor:
         p = self.p
         x, y = float(pose[0]), float(pose[1])
         h = self._held
-        if h is None or math.hypot(x - h[1], y - h[2]) > p.turn_stall_progress_m:
-            h = self._held = [t, x, y, 0.0, 0.0, 0.0]
-        h[3] += 1.0
+        if h is None or math.hypot(x - h.x, y - h.y) > p.turn_stall_progress_m:
+            h = self._held = _HeldClock(t, x, y)
+        h.cycles += 1
         if float(action[0]) > p.min_forward_m_s and abs(sent[0]) <= p.min_forward_m_s:
-            h[4] += 1.0
-            h[5] = float(action[1])
+            h.refused += 1
+            h.asked_w = float(action[1])
 
     def _held_back(self, t: float) -> bool:
         """Has the robot stayed put for ``held_s``, its forward motion refused in ``held_share`` of the
@@ -917,7 +930,7 @@ class SafetySupervisor:
         turn-stall clocks restart at every flip. Measured: building_7000027 task 1 swung between 92 and 116
         deg in a 0.7 m gap for 50 s, while the straight way through, at 86-94 deg, was free, then gave up."""
         h = self._held
-        return h is not None and t - h[0] >= self.p.held_s and h[4] >= self.p.held_share * h[3]
+        return h is not None and t - h.since >= self.p.held_s and h.refused >= self.p.held_share * h.cycles
 
     def _nearest_free_arc(self, sweep: _Sweep, w: float) -> tuple[float, float] | None:
         """The forward arc at ``held_speed_m_s`` whose turn rate is nearest ``w`` of those along which the
