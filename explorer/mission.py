@@ -25,9 +25,12 @@ from typing import Protocol
 
 import numpy as np
 
+from explorer import movers
 from explorer.localisation import ArrivalCheck, LocalisationHealth, Localiser, LocaliserParams
+from explorer.mapping import occupancy
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.movers import RecentScans, laser_pose_in_world
+from explorer.planning import poi
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
@@ -199,6 +202,10 @@ class Mission:
         self._stop_requested = False
         self._recent_scans = RecentScans()
         self._scan_movers: tuple[Scan | None, np.ndarray] = (None, np.zeros(0, dtype=bool))
+        # the kernels of the mover tests and the POI rules: compiled before the first cycle, not in it
+        occupancy.compile_kernels()
+        movers.compile_kernels()
+        poi.compile_kernels()
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle, or a reconnect in progress after its current

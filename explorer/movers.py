@@ -18,6 +18,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
@@ -54,29 +55,47 @@ def seen_through_earlier(points: np.ndarray, earlier: Scan, earlier_laser_pose: 
     earlier sweep's angles, or beyond its range limit less the margin, is not flagged.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    flagged = np.zeros(len(pts), dtype=bool)
-    angles, ranges = np.asarray(earlier.angles), np.asarray(earlier.ranges)
+    angles, ranges = np.asarray(earlier.angles, dtype=np.float64), np.asarray(earlier.ranges, dtype=np.float64)
     if len(pts) == 0 or len(angles) < 2 * MIN_NEIGHBOUR_BEAMS + 2:
-        return flagged
-    lx, ly, lth = earlier_laser_pose
-    dx, dy = pts[:, 0] - lx, pts[:, 1] - ly
-    r = np.hypot(dx, dy)
-    bearing = np.remainder(np.arctan2(dy, dx) - lth - angles[0], math.tau) + angles[0]
-    inside = (bearing >= angles[0]) & (bearing <= angles[-1]) & (r + margin_m < earlier.range_max)
-    inside &= r >= max(earlier.range_min, width_m)
-    if not inside.any():
-        return flagged
+        return np.zeros(len(pts), dtype=bool)
     reach = np.where(np.isfinite(ranges), ranges, earlier.range_max)
     reach = np.where(ranges < earlier.range_min, 0.0, reach)  # a too-near or zero reading saw nothing beyond
-    r_in = r[inside]
     step = float(np.median(np.diff(angles)))
-    half = np.maximum(np.ceil(np.arcsin(width_m / r_in) / step), MIN_NEIGHBOUR_BEAMS).astype(int)
-    upper = np.searchsorted(angles, bearing[inside])  # the beam at or just past the bearing
-    offsets = np.arange(-int(half.max()), int(half.max()))
-    idx = np.clip(upper[:, None] + offsets[None, :], 0, len(angles) - 1)
-    in_window = (offsets[None, :] >= -half[:, None]) & (offsets[None, :] < half[:, None])
-    flagged[inside] = ((reach[idx] > (r_in + margin_m)[:, None]) | ~in_window).all(axis=1)
+    lx, ly, lth = earlier_laser_pose
+    return _seen_through(pts, angles, reach, step, float(lx), float(ly), float(lth), float(earlier.range_min),
+                         float(earlier.range_max), float(margin_m), float(width_m), MIN_NEIGHBOUR_BEAMS)
+
+
+@numba.njit(cache=True, nogil=True)
+def _seen_through(pts: np.ndarray, angles: np.ndarray, reach: np.ndarray, step: float, lx: float, ly: float,
+                  lth: float, range_min: float, range_max: float, margin_m: float, width_m: float,
+                  min_beams: int) -> np.ndarray:  # pragma: no cover - compiled
+    """The test of :func:`seen_through_earlier`, point by point: it runs on the control path for every
+    return near the robot, and as array code it was some thirty numpy calls on small arrays a scan."""
+    n = angles.shape[0]
+    flagged = np.zeros(pts.shape[0], dtype=np.bool_)
+    a0, a1 = angles[0], angles[n - 1]
+    for k in range(pts.shape[0]):
+        dx, dy = pts[k, 0] - lx, pts[k, 1] - ly
+        r = math.hypot(dx, dy)
+        bearing = (math.atan2(dy, dx) - lth - a0) % math.tau + a0
+        if bearing < a0 or bearing > a1 or not r + margin_m < range_max or r < max(range_min, width_m):
+            continue
+        half = max(int(math.ceil(math.asin(width_m / r) / step)), min_beams)
+        upper = np.searchsorted(angles, bearing)  # the beam at or just past the bearing
+        seen = True
+        for o in range(-half, half):
+            if not reach[min(max(upper + o, 0), n - 1)] > r + margin_m:
+                seen = False
+                break
+        flagged[k] = seen
     return flagged
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the scan's test now, not in a control cycle."""
+    angles = np.linspace(-1.0, 1.0, 8)
+    _seen_through(np.ones((1, 2)), angles, np.ones(8), 0.25, 0.0, 0.0, 0.0, 0.1, 10.0, 0.2, 0.1, 2)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from p3dx_driver.errors import ConfigError
@@ -331,21 +332,14 @@ class OccupancyGrid:
 
         Why: a return there comes from something that moved into space the scans had crossed again and
         again, a person walking, and not from a wall seen a little off (a wall cell is within the radius).
-        Cost: one lookup per point and neighbour cell, whatever the size of the map.
+        Cost: one lookup per point and neighbour cell, whatever the size of the map; compiled
+        (:func:`_all_below_around`), as it runs on the control path for every return near the robot.
         """
         pts = np.asarray(xy, dtype=np.float64)
         ij = self.world_to_cell(pts.reshape(-1, 2))
         n = int(math.ceil(radius_m / self.params.resolution))
-        offsets = np.arange(-n, n + 1)
-        iy = ij[:, 0, None, None] + offsets[None, :, None]
-        ix = ij[:, 1, None, None] + offsets[None, None, :]
-        h, w = self.log_odds.shape
-        inside = ((iy >= 0) & (iy < h) & (ix >= 0) & (ix < w)).all(axis=(1, 2))
-        settled = np.zeros(len(ij), dtype=bool)
-        if inside.any():
-            lo = self.log_odds[iy[inside], ix[inside]]
-            settled[inside] = (lo < np.float32(_logit(self.params.settled_free_probability))).all(axis=(1, 2))
-        return settled.reshape(pts.shape[:-1])
+        below = np.float32(_logit(self.params.settled_free_probability))
+        return _all_below_around(self.log_odds, ij, n, below).reshape(pts.shape[:-1])
 
     def states_at(self, xy: np.ndarray) -> np.ndarray:
         """int8 (...,) -1/0/100 of the cells under world points (..., 2); outside the grid is unknown."""
@@ -410,3 +404,30 @@ def _in_runs(mask: np.ndarray, n: int) -> np.ndarray:
     for k in range(n):
         out[k : mask.size - n + 1 + k] |= full
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _all_below_around(values: np.ndarray, ij: np.ndarray, n: int, below: np.float32) -> np.ndarray:  # pragma: no cover - compiled
+    """Bool (K,): is every cell of ``values`` within ``n`` cells (a square) of each cell ``ij`` (K, 2) below
+    ``below``? A square that reaches past the grid is not."""
+    h, w = values.shape
+    out = np.zeros(ij.shape[0], dtype=np.bool_)
+    for k in range(ij.shape[0]):
+        y0, x0 = ij[k, 0] - n, ij[k, 1] - n
+        if y0 < 0 or x0 < 0 or ij[k, 0] + n >= h or ij[k, 1] + n >= w:
+            continue
+        ok = True
+        for y in range(y0, y0 + 2 * n + 1):
+            for x in range(x0, x0 + 2 * n + 1):
+                if not values[y, x] < below:
+                    ok = False
+                    break
+            if not ok:
+                break
+        out[k] = ok
+    return out
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the grid's kernels now, not in a control cycle."""
+    _all_below_around(np.zeros((3, 3), dtype=np.float32), np.ones((1, 2), dtype=np.int64), 1, np.float32(0.0))

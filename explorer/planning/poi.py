@@ -8,6 +8,9 @@ code adds a third scan rule, far free space, and a fourth source, a point taken 
 Scan rules work in the laser frame and return (bearing rad, range m) pairs; :func:`extract_pois` places
 them in the map frame. Widths are angles, not beam counts, so the rules mean the same on a 180-beam
 scanner as on GDAE's 720-beam fused scan (0.25 deg per beam, where the released counts were set).
+
+The rules walk the beams in compiled loops (numba): they run on the control path for every scan, and as
+array code each was a dozen numpy calls on small arrays.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from p3dx_driver.lasers.scan import Scan
@@ -51,12 +55,6 @@ class PoiParams:
     path_min_last: float = 1.5
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (inclusive) indices of the runs of True in a 1-D bool array."""
-    edges = np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8))
-    return np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
-
-
 def _beam_width(angles: np.ndarray) -> float:
     return float(np.median(np.diff(angles))) if len(angles) > 1 else 0.0
 
@@ -67,12 +65,19 @@ def laser_gap_pois(angles: np.ndarray, ranges: np.ndarray, params: PoiParams) ->
     For beams i-1, i that are both finite and closer than ``gap_max_range`` and differ by more than
     ``gap_jump``, the POI lies on beam i's bearing at the mean of the two ranges, i.e. inside the gap.
     """
-    r = np.asarray(ranges, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        near = r < params.gap_max_range
-        jump = np.abs(np.diff(r)) > params.gap_jump
-    i = np.nonzero(jump & near[1:] & near[:-1])[0] + 1
-    return np.stack([np.asarray(angles, dtype=np.float64)[i], 0.5 * (r[i - 1] + r[i])], axis=-1)
+    return _gap_pois(np.asarray(angles, dtype=np.float64), np.asarray(ranges, dtype=np.float64),
+                     params.gap_jump, params.gap_max_range)
+
+
+@numba.njit(cache=True, nogil=True)
+def _gap_pois(a: np.ndarray, r: np.ndarray, jump: float, max_range: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.empty((max(len(r) - 1, 0), 2))
+    k = 0
+    for i in range(1, len(r)):
+        if r[i - 1] < max_range and r[i] < max_range and abs(r[i] - r[i - 1]) > jump:
+            out[k, 0], out[k, 1] = a[i], 0.5 * (r[i - 1] + r[i])
+            k += 1
+    return out[:k]
 
 
 def far_free_space_pois(angles: np.ndarray, ranges: np.ndarray, params: PoiParams) -> np.ndarray:
@@ -82,13 +87,25 @@ def far_free_space_pois(angles: np.ndarray, ranges: np.ndarray, params: PoiParam
     bounding reading, so the edge quirk of G/env has no reason here.
     """
     a = np.asarray(angles, dtype=np.float64)
-    r = np.asarray(ranges, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        far = (r > params.far_min_range) & (r < params.far_max_range)
-    start, end = _runs(far)
-    wide = (end - start + 1) * _beam_width(a) > params.far_min_width
-    start, end = start[wide], end[wide]
-    return np.stack([0.5 * (a[start] + a[end]), np.full(len(start), params.far_poi_range)], axis=-1)
+    return _far_pois(a, np.asarray(ranges, dtype=np.float64), params.far_min_range, params.far_max_range,
+                     params.far_min_width, _beam_width(a), params.far_poi_range)
+
+
+@numba.njit(cache=True, nogil=True)
+def _far_pois(a: np.ndarray, r: np.ndarray, near: float, far: float, min_width: float, beam: float,
+              poi_range: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.empty((len(r) // 2 + 1, 2))
+    k, start = 0, -1
+    for i in range(len(r) + 1):
+        inside = i < len(r) and near < r[i] < far
+        if inside and start < 0:
+            start = i
+        elif not inside and start >= 0:
+            if (i - start) * beam > min_width:  # the run is beams start .. i - 1
+                out[k, 0], out[k, 1] = 0.5 * (a[start] + a[i - 1]), poi_range
+                k += 1
+            start = -1
+    return out[:k]
 
 
 def opening_pois(angles: np.ndarray, ranges: np.ndarray, params: PoiParams) -> np.ndarray:
@@ -98,16 +115,30 @@ def opening_pois(angles: np.ndarray, ranges: np.ndarray, params: PoiParams) -> n
     ``opening_min_width`` apart bound an opening, and its POI lies on the centre bearing at the nearer
     of the two hit ranges. An opening at the edge of the scan has no bounding hit and is not used.
     """
-    a = np.asarray(angles, dtype=np.float64)
-    r = np.asarray(ranges, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        hits = np.nonzero(r < params.opening_hit_range)[0]
-    if len(hits) < 2:
-        return np.zeros((0, 2))
-    i, j = hits[:-1], hits[1:]
-    wide = (a[j] - a[i]) > params.opening_min_width
-    i, j = i[wide], j[wide]
-    return np.stack([0.5 * (a[i] + a[j]), np.minimum(r[i], r[j])], axis=-1)
+    return _opening_pois(np.asarray(angles, dtype=np.float64), np.asarray(ranges, dtype=np.float64),
+                         params.opening_hit_range, params.opening_min_width)
+
+
+@numba.njit(cache=True, nogil=True)
+def _opening_pois(a: np.ndarray, r: np.ndarray, hit_range: float, min_width: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.empty((max(len(r) - 1, 0), 2))
+    k, last = 0, -1
+    for j in range(len(r)):
+        if not r[j] < hit_range:
+            continue
+        if last >= 0 and (a[j] - a[last]) > min_width:
+            out[k, 0], out[k, 1] = 0.5 * (a[last] + a[j]), min(r[last], r[j])
+            k += 1
+        last = j
+    return out[:k]
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the scan rules now, not in a control cycle."""
+    a, r = np.linspace(-1.0, 1.0, 4), np.ones(4)
+    _gap_pois(a, r, 1.0, 1.0)
+    _far_pois(a, r, 1.0, 1.0, 1.0, 1.0, 1.0)
+    _opening_pois(a, r, 1.0, 1.0)
 
 
 def to_map_frame(polar: np.ndarray, laser_pose: Pose2D) -> np.ndarray:
