@@ -30,7 +30,7 @@ from explorer.localisation import ArrivalCheck, LocalisationHealth, Localiser, L
 from explorer.mapping import occupancy
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.movers import RecentScans, laser_pose_in_world
-from explorer.planning import poi
+from explorer.planning import nodes, poi
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
@@ -206,6 +206,7 @@ class Mission:
         occupancy.compile_kernels()
         movers.compile_kernels()
         poi.compile_kernels()
+        nodes.compile_kernels()
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle, or a reconnect in progress after its current
@@ -316,10 +317,10 @@ class Mission:
             return np.zeros(len(q), dtype=bool)
         d = np.hypot(q[:, 0], q[:, 1])
         near = d <= self.supervisor.mover_reach_m
-        movers = self._seen_through(scan, near & (d > self.supervisor.mover_keep_out_m)).copy()
+        flagged = self._seen_through(scan, near & (d > self.supervisor.mover_keep_out_m)).copy()
         if near.any():
-            movers[near] |= self.grid.settled_free_around(_to_world(q[near], pose), MOVER_WALL_GAP_M)
-        return movers
+            flagged[near] |= self.grid.settled_free_around(_to_world(q[near], pose), MOVER_WALL_GAP_M)
+        return flagged
 
     def _seen_through(self, scan: Scan, asked: np.ndarray) -> np.ndarray:
         """The scan's test for ``scan``'s returns (those ``asked``: the ones a flag can move), made once

@@ -341,6 +341,15 @@ class OccupancyGrid:
         below = np.float32(_logit(self.params.settled_free_probability))
         return _all_below_around(self.log_odds, ij, n, below).reshape(pts.shape[:-1])
 
+    def all_free_at(self, origin: np.ndarray, direction: np.ndarray, t: np.ndarray) -> bool:
+        """Is every world point ``origin + direction * t[k]`` on a free cell (outside the grid is not)?
+        Walked in the order of ``t``, stopping at the first that is not: a line of sight tested on the
+        control path costs the cells up to its first obstacle, not its length."""
+        ox, oy = float(origin[0]), float(origin[1])
+        dx, dy = float(direction[0]), float(direction[1])
+        return bool(_all_free_along(self.log_odds, ox, oy, dx, dy, np.asarray(t, dtype=np.float64),
+                                    float(self.params.resolution), int(self._ix0), int(self._iy0), self._free_lo))
+
     def states_at(self, xy: np.ndarray) -> np.ndarray:
         """int8 (...,) -1/0/100 of the cells under world points (..., 2); outside the grid is unknown."""
         ij = self.world_to_cell(xy)
@@ -428,6 +437,20 @@ def _all_below_around(values: np.ndarray, ij: np.ndarray, n: int, below: np.floa
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _all_free_along(values: np.ndarray, ox: float, oy: float, dx: float, dy: float, t: np.ndarray, res: float,
+                    ix0: int, iy0: int, free_below: np.float32) -> bool:  # pragma: no cover - compiled
+    h, w = values.shape
+    for k in range(t.shape[0]):
+        ix = int(math.floor((ox + dx * t[k]) / res)) - ix0
+        iy = int(math.floor((oy + dy * t[k]) / res)) - iy0
+        if iy < 0 or iy >= h or ix < 0 or ix >= w or not values[iy, ix] < free_below:
+            return False
+    return True
+
+
 def compile_kernels() -> None:
     """Compile (or load from numba's cache) the grid's kernels now, not in a control cycle."""
-    _all_below_around(np.zeros((3, 3), dtype=np.float32), np.ones((1, 2), dtype=np.int64), 1, np.float32(0.0))
+    values = np.zeros((3, 3), dtype=np.float32)
+    _all_below_around(values, np.ones((1, 2), dtype=np.int64), 1, np.float32(0.0))
+    _all_free_along(values, 0.0, 0.0, 1.0, 1.0, np.zeros(1), 1.0, 0, 0, np.float32(0.0))

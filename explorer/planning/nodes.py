@@ -32,6 +32,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from p3dx_driver.errors import ConfigError
@@ -120,11 +121,32 @@ def _empty() -> np.ndarray:
 
 
 def _near_any(points: np.ndarray, nodes: np.ndarray, radius: float) -> np.ndarray:
-    """Bool (len(points),): which points lie within ``radius`` of any node."""
+    """Bool (len(points),): which points lie within ``radius`` of any node.
+
+    A compiled loop that stops at the first node in reach: it runs every scan, for the scan's hits
+    against the open nodes and for its POIs against hundreds of visited ones, where the distance matrix
+    as array code cost more than the comparisons."""
     if len(nodes) == 0 or len(points) == 0:
         return np.zeros(len(points), dtype=bool)
-    d2 = ((points[:, None, :] - nodes[None, :, :]) ** 2).sum(axis=-1)
-    return (d2 <= radius * radius).any(axis=1)
+    return _near_any_loop(np.asarray(points, dtype=np.float64).reshape(-1, 2),
+                          np.asarray(nodes, dtype=np.float64).reshape(-1, 2), float(radius) * float(radius))
+
+
+@numba.njit(cache=True, nogil=True)
+def _near_any_loop(points: np.ndarray, nodes: np.ndarray, r2: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = np.zeros(points.shape[0], dtype=np.bool_)
+    for i in range(points.shape[0]):
+        for j in range(nodes.shape[0]):
+            dx, dy = points[i, 0] - nodes[j, 0], points[i, 1] - nodes[j, 1]
+            if dx * dx + dy * dy <= r2:
+                out[i] = True
+                break
+    return out
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the node memory's kernel now, not in a control cycle."""
+    _near_any_loop(np.zeros((1, 2)), np.zeros((1, 2)), 1.0)
 
 
 def _rows_in(points: np.ndarray, nodes: np.ndarray) -> np.ndarray:

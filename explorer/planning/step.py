@@ -493,19 +493,12 @@ def _goal_visible_fine(grid: OccupancyGrid, robot: np.ndarray, goal_xy: np.ndarr
     """Cheap per-cycle test on the fine map (no inflation): every cell from robot to goal is known free.
 
     It only triggers a re-selection; the selection then confirms with the planner's clearance test.
-    Tested in stretches of :data:`_SIGHT_STRETCH_M` from the robot, stopping at the first that is not
-    all free: the line to a goal 100 m away is 2 000 cells, and the first few metres nearly always
-    settle it, so the cycle does not grow with the distance to the goal.
+    The line is sampled once per cell and walked from the robot, stopping at the first cell that is not
+    free (:meth:`OccupancyGrid.all_free_at`): the line to a goal 100 m away is 2 000 cells, and the first
+    few metres nearly always settle it, so the cycle does not grow with the distance to the goal.
     """
     length = float(np.hypot(*(goal_xy - robot)))
     n = int(math.ceil(length / grid.resolution)) + 1
-    t = np.linspace(0.0, 1.0, n + 1)
-    per = max(1, int(_SIGHT_STRETCH_M / grid.resolution))
-    for k in range(0, len(t), per):
-        if not np.all(grid.states_at(robot + (goal_xy - robot) * t[k:k + per, None]) == 0):
-            return False
-    return True
+    return grid.all_free_at(robot, goal_xy - robot, np.linspace(0.0, 1.0, n + 1))
 
 
-#: Stretch (m) of the robot-goal line tested at a time by :func:`_goal_visible_fine`.
-_SIGHT_STRETCH_M = 5.0
