@@ -30,7 +30,7 @@ from explorer.localisation import ArrivalCheck, LocalisationHealth, Localiser, L
 from explorer.mapping import occupancy
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.movers import RecentScans, laser_pose_in_world
-from explorer.planning import nodes, poi
+from explorer.planning import nodes, path, poi
 from explorer.planning.nodes import NodeMemory
 from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
@@ -207,6 +207,7 @@ class Mission:
         movers.compile_kernels()
         poi.compile_kernels()
         nodes.compile_kernels()
+        path.compile_kernels()
 
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle, or a reconnect in progress after its current

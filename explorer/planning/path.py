@@ -19,7 +19,8 @@ leg comes near a wall, and there the distance from each nearby occupied centre t
 computed. A pulled path therefore keeps ``clearance`` along every leg except a first leg that starts at
 the robot's own, off-lattice position.
 
-The search is ``pyastar2d`` (C++ A*, 8-connected). Its diagonal steps cost the same as straight ones, so
+The search is ``pyastar2d`` (C++ A*, 8-connected), but for the block lattice below, which is our own
+weighted A* (numba). Its diagonal steps cost the same as straight ones, so
 raw paths may zig-zag; string pulling removes that, and path lengths are measured on the pulled polyline
 in metres, as far as it is pulled (``pull_horizon_m``): beyond it they include the raw cells' detour, up
 to an eighth longer than the pulled path (21.75 m against 19.31 m for a 20 m open-room path).
@@ -31,7 +32,10 @@ cycle's p99 at 200 ms, growing with the building. So the search runs first on a 
 (``coarse_factor`` planning cells a side, each costing the cheapest of its cells: 16x fewer cells at 4),
 then on the planning lattice inside a band of blocks around the block path. The block lattice is
 optimistic: every planning path maps to a block path, so *no block path proves no planning path*, and an
-unreachable target costs a block flood, not a full one. A band search that fails (the block route was
+unreachable target costs a block flood, not a full one. A reachable one should cost far less, but A* on
+the blocks flooded too, for the same reason, so the block search inflates its heuristic by the unknown
+cost (:func:`_block_route`): its route may be up to twice the cheapest, and the band search shapes the
+path on the real costs. A band search that fails (the block route was
 too optimistic: a wall crossing a block diagonally) falls back to the full search, so the planner
 finds a path exactly when the single-level search does; it may be a little longer, as the band keeps
 to the block route (``coarse_factor=0`` gives the single-level, shortest search: the benchmark tasks'
@@ -46,10 +50,12 @@ to a build from scratch.
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
+import numba
 import numpy as np
 import pyastar2d
 from scipy import ndimage
@@ -856,6 +862,90 @@ def block_min(weights: np.ndarray, factor: int) -> np.ndarray:
     return padded.reshape(hb, factor, wb, factor).min(axis=(1, 3))
 
 
+def _block_route(blocks: np.ndarray, sy: int, sx: int, gy: int, gx: int, inflation: float) -> np.ndarray | None:
+    """Blocks (N, 2) of a route start -> goal on the block lattice, or None when there is none: weighted
+    A*, the heuristic (the Chebyshev distance) inflated by ``inflation``, the cost of an unknown block.
+
+    Why not plain A*: toward a goal beyond unknown space every block costs 2 and the heuristic counts 1,
+    so A* floods the lattice (measured: 29 ms a plan, the deferred work's p99, in a 100 m x 100 m
+    building with the goal in its far corner). Inflated by the unknown cost it heads straight through
+    unknown space, and its route is at most that factor dearer than the cheapest; the band search after
+    it, on the real costs, is what shapes the path. It finds a route exactly when A* does."""
+    cells = _weighted_astar(blocks, int(sy), int(sx), int(gy), int(gx), float(inflation))
+    return None if len(cells) == 0 else cells
+
+
+@numba.njit(cache=True, nogil=True)
+def _weighted_astar(weights: np.ndarray, sy: int, sx: int, gy: int, gx: int,
+                    inflation: float) -> np.ndarray:  # pragma: no cover - compiled
+    """8-connected, a step costing the weight of the cell it enters (as pyastar2d's); (0, 2) if none."""
+    h, w = weights.shape
+    cost = np.full(h * w, np.inf)
+    parent = np.full(h * w, -1, dtype=np.int64)
+    closed = np.zeros(h * w, dtype=np.bool_)
+    start, goal = sy * w + sx, gy * w + gx
+    cost[start] = 0.0
+    heap = [(inflation * max(abs(sy - gy), abs(sx - gx)), start)]
+    while len(heap) > 0:
+        _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        if cur == goal:
+            break
+        closed[cur] = True
+        cy, cx = cur // w, cur % w
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                ny, nx = cy + dy, cx + dx
+                if (dy == 0 and dx == 0) or ny < 0 or ny >= h or nx < 0 or nx >= w:
+                    continue
+                nb = ny * w + nx
+                c = weights[ny, nx]
+                if closed[nb] or not c < np.inf:
+                    continue
+                g = cost[cur] + c
+                if g < cost[nb]:
+                    cost[nb], parent[nb] = g, cur
+                    heapq.heappush(heap, (g + inflation * max(abs(ny - gy), abs(nx - gx)), nb))
+    if not cost[goal] < np.inf:
+        return np.zeros((0, 2), dtype=np.int64)
+    n, k = 1, goal
+    while k != start:
+        k = parent[k]
+        n += 1
+    out = np.empty((n, 2), dtype=np.int64)
+    k = goal
+    for i in range(n - 1, -1, -1):
+        out[i, 0], out[i, 1] = k // w, k % w
+        k = parent[k]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _band_weights(weights: np.ndarray, route: np.ndarray, b: int, f: int, y0: int, x0: int, y1: int,
+                  x1: int) -> np.ndarray:  # pragma: no cover - compiled
+    """The window [y0:y1, x0:x1] of ``weights`` with every cell outside the band (the blocks within ``b``
+    of a route block, blocks of ``f`` cells) made impassable: the second level's lattice. Written block
+    by block along the route, so it costs the band, not the window (a route across the building spans
+    most of it)."""
+    out = np.full((y1 - y0, x1 - x0), np.float32(np.inf), dtype=np.float32)
+    for k in range(route.shape[0]):
+        for dy in range(-b, b + 1):
+            for dx in range(-b, b + 1):
+                cy0, cx0 = (route[k, 0] + dy) * f, (route[k, 1] + dx) * f
+                for cy in range(max(cy0, y0), min(cy0 + f, y1)):
+                    for cx in range(max(cx0, x0), min(cx0 + f, x1)):
+                        out[cy - y0, cx - x0] = weights[cy, cx]
+    return out
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's cache) the block search now, not in a control cycle."""
+    weights = np.ones((2, 2), dtype=np.float32)
+    _weighted_astar(weights, 0, 0, 1, 1, 2.0)
+    _band_weights(weights, np.zeros((1, 2), dtype=np.int64), 1, 1, 0, 0, 2, 2)
+
+
 def _search(costmap: Costmap, start: tuple[int, int], goal: tuple[int, int], p: PlannerParams) -> np.ndarray | None:
     """Planning cells (N, 2) of a cheapest path start -> goal, or None when there is none. One level on a
     map of at most ``exact_search_cells``; beyond, a block search, then a band search around its route,
@@ -864,25 +954,18 @@ def _search(costmap: Costmap, start: tuple[int, int], goal: tuple[int, int], p: 
     if f == 0 or costmap.weights.size <= p.exact_search_cells:
         return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)
     blocks = costmap.block_weights(f)
-    route = pyastar2d.astar_path(blocks, (start[0] // f, start[1] // f), (goal[0] // f, goal[1] // f),
-                                 allow_diagonal=True)
+    inflation = costmap.unknown_cost if math.isfinite(costmap.unknown_cost) else 1.0
+    route = _block_route(blocks, start[0] // f, start[1] // f, goal[0] // f, goal[1] // f, inflation)
     if route is None:
         return None  # optimistic lattice: no block path, no path
     b = p.band_blocks
     lo = np.maximum(route.min(axis=0) - b, 0)
     hi = np.minimum(route.max(axis=0) + b + 1, blocks.shape)
-    band = np.zeros(tuple(hi - lo), dtype=bool)
-    for dy in range(-b, b + 1):
-        for dx in range(-b, b + 1):
-            iy, ix = route[:, 0] - lo[0] + dy, route[:, 1] - lo[1] + dx
-            ok = (iy >= 0) & (iy < band.shape[0]) & (ix >= 0) & (ix < band.shape[1])
-            band[iy[ok], ix[ok]] = True
-    y0, x0 = lo * f
-    y1, x1 = np.minimum(hi * f, costmap.weights.shape)
-    window = costmap.weights[y0:y1, x0:x1]
-    inside = np.repeat(np.repeat(band, f, axis=0), f, axis=1)[: y1 - y0, : x1 - x0]
-    cells = pyastar2d.astar_path(np.where(inside, window, np.float32(np.inf)), (start[0] - y0, start[1] - x0),
-                                 (goal[0] - y0, goal[1] - x0), allow_diagonal=True)
+    y0, x0 = (int(v) for v in lo * f)
+    y1, x1 = (int(v) for v in np.minimum(hi * f, costmap.weights.shape))
+    band = _band_weights(costmap.weights, route, b, f, y0, x0, y1, x1)
+    cells = pyastar2d.astar_path(band, (start[0] - y0, start[1] - x0), (goal[0] - y0, goal[1] - x0),
+                                 allow_diagonal=True)
     if cells is not None:
         return cells + np.array([y0, x0], dtype=cells.dtype)
     return pyastar2d.astar_path(costmap.weights, start, goal, allow_diagonal=True)

@@ -354,3 +354,29 @@ def test_where_the_robot_stands_is_free_to_plans_from_there():
     assert not (freed.blocked & ~base.blocked).any()  # it only unblocks
     assert not (base.occupied & ~freed.blocked).any()  # never a cell holding a wall
     assert with_robot_spot_free(base, np.array([2.0, 1.0]), p.robot_radius, p.tight_cost) is base
+
+
+def test_the_block_search_finds_a_route_exactly_when_a_star_does_and_within_its_inflation():
+    """Weighted A* on random lattices of free (1), unknown (2) and blocked cells, against pyastar2d's
+    plain A*: a route exactly when it finds one, and one at most the inflation (2) times dearer."""
+    import pyastar2d
+
+    from explorer.planning.path import _block_route
+
+    rng = np.random.default_rng(12)
+    found = 0
+    for _ in range(40):
+        weights = rng.choice(np.array([1.0, 2.0, np.inf], dtype=np.float32), size=(40, 50), p=[0.35, 0.4, 0.25])
+        (sy, sx), (gy, gx) = rng.integers(0, 40, 2), rng.integers(0, 40, 2)
+        weights[sy, sx] = weights[gy, gx] = 1.0
+        best = pyastar2d.astar_path(weights, (int(sy), int(sx)), (int(gy), int(gx)), allow_diagonal=True)
+        route = _block_route(weights, sy, sx, gy, gx, 2.0)
+        assert (route is None) == (best is None)
+        if best is None:
+            continue
+        found += 1
+        assert tuple(route[0]) == (sy, sx) and tuple(route[-1]) == (gy, gx)
+        assert np.all(np.abs(np.diff(route, axis=0)).max(axis=1) == 1)  # 8-connected steps
+        cost = float(weights[route[1:, 0], route[1:, 1]].sum())
+        assert np.isfinite(cost) and cost <= 2.0 * float(weights[best[1:, 0], best[1:, 1]].sum()) + 1e-6
+    assert found >= 10
