@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -31,6 +31,10 @@ from p3dx_driver.odometry.frames import Pose2, between, compose, inverse
 from p3dx_driver.odometry.scan_match import (DistanceField, MatchParams, MatchResult, compile_kernels, match,
                                             scan_points)
 from p3dx_driver.robot import RobotState
+
+
+#: The reason a match gets when it is fused across its least-constrained direction only.
+GATED_REASON = "ok across its weak direction only (improbable along it)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +76,16 @@ class LocaliserParams:
     lost_after_m: float = 3.0
     #: Returns are matched only this far inside the mapper's ``max_range`` (m): see :meth:`Localiser.match_scan`.
     match_range_margin_m: float = 1.0
+    #: A match whose least-constrained direction has under this share of the strongest one's information
+    #: (:attr:`MatchResult.weak_ratio`) is fused along that direction only when its correction there is
+    #: probable: its square within ``weak_axis_chi2`` times the prediction's variance plus the match's own.
+    #: Otherwise it corrects across that direction only (None: off). Why: along an office corridor the
+    #: cell steps of scan-built walls and the doors' jambs make the match claim a fix along it, and each
+    #: scan's fix jumps 5-15 cm; fused at their claimed millimetres, the jumps walked the estimate 1.4 m
+    #: back over 43 m with perfect odometry, and the run arrived 1.3 m from its goal in truth.
+    weak_axis_ratio: float | None = 0.5
+    #: The gate on that direction's correction: 9, three standard deviations.
+    weak_axis_chi2: float = 9.0
     #: Keyframes, loop closure and the map re-rendered after one (None: off).
     closure: ClosureParams | None = ClosureParams()
     match: MatchParams = MatchParams()
@@ -95,6 +109,9 @@ class LocalisationHealth:
     scans: int
     matches_accepted: int
     matches_rejected: int
+    #: Accepted, but fused across their least-constrained direction only: the correction along it was
+    #: improbable (:attr:`LocaliserParams.weak_axis_ratio`).
+    matches_gated: int
     #: Not matched: turning too fast, no valid return, or a timestamp going backwards.
     scans_skipped: int
     scans_invalid: int
@@ -153,6 +170,7 @@ class Localiser:
         self._scans = 0
         self.matches_accepted = 0
         self.matches_rejected = 0
+        self.matches_gated = 0
         self.last_match: MatchResult | None = None
         self.matches_skipped = 0
         #: Fused poses at recent SIPs, to look up where the robot was when a scan was taken.
@@ -254,6 +272,8 @@ class Localiser:
             reach = min(scan.range_max, self.grid.params.max_range - self.params.match_range_margin_m)
             pts = scan_points(scan.angles, scan.ranges, scan.range_min, reach)
             result = match(self._field, pts, self.laser_mount, at, self.params.match)
+            if result.accepted and self.params.weak_axis_ratio is not None:
+                result = self._gate_weak_axis(result, at)
             self.last_match = result
             if result.accepted:
                 self.matches_accepted += 1
@@ -272,6 +292,25 @@ class Localiser:
             self._pending.append((scan, at))
         self.last_sweep = Sweep(raw, scan, points, at)
         return result
+
+    def _gate_weak_axis(self, result: MatchResult, at: Pose2) -> MatchResult:
+        """``result`` (accepted, at the sweep's middle where the prediction was ``at``), or the same match
+        with its correction along its least-constrained direction taken out and that direction reported
+        as unknown, when that correction is improbable (:attr:`LocaliserParams.weak_axis_ratio`)."""
+        p = self.params
+        assert p.weak_axis_ratio is not None
+        if result.weak_ratio >= p.weak_axis_ratio or result.reason != "ok":
+            return result
+        u = np.array(result.weak_axis)
+        along = float(u @ np.array([result.pose[0] - at[0], result.pose[1] - at[1]]))
+        variance = float(u @ (self.ekf.covariance[:2, :2] + result.covariance[:2, :2]) @ u)
+        if along * along <= p.weak_axis_chi2 * variance:
+            return result
+        self.matches_gated += 1
+        cov = result.covariance.copy()
+        cov[:2, :2] += p.match.unconstrained_std_m ** 2 * np.outer(u, u)
+        return replace(result, pose=(result.pose[0] - along * u[0], result.pose[1] - along * u[1], result.pose[2]),
+                       covariance=cov, reason=GATED_REASON)
 
     def maintain(self) -> None:
         """The work no command waits for: fold the queued scans into the map and rebuild the matcher's
@@ -368,7 +407,7 @@ class Localiser:
         cov[:2, :2] = self.position_covariance()
         std = tuple(float(math.sqrt(max(v, 0.0))) for v in np.diag(cov))
         return LocalisationHealth(self._scans + self.scans_invalid + self.scans_out_of_order, self.matches_accepted,
-                                  self.matches_rejected, self.matches_skipped, self.scans_invalid,
+                                  self.matches_rejected, self.matches_gated, self.matches_skipped, self.scans_invalid,
                                   self.scans_out_of_order, self.closures_applied, self.closures_rejected,
                                   tuple(tuple(float(v) for v in row) for row in cov), std,  # type: ignore[arg-type]
                                   round(self.longest_unmatched_m, 3), self.longest_unmatched_m > self.params.lost_after_m)

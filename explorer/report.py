@@ -243,7 +243,8 @@ def _localisation_lines(loc: Mapping[str, Any]) -> list[str]:
     xy = std[:2] if len(std) >= 2 and None not in std[:2] else None
     yaw = std[2] if len(std) >= 3 else None
     lines = [f"  localisation: matches {_num(None if rate is None else 100.0 * rate, '.0f')} % "
-             f"({loc.get('matches_rejected', 'n/a')} rejected, {loc.get('scans_skipped', 'n/a')} skipped), "
+             f"({loc.get('matches_rejected', 'n/a')} rejected, {loc.get('matches_gated', 'n/a')} along a weak axis "
+             f"only, {loc.get('scans_skipped', 'n/a')} skipped), "
              f"closures {loc.get('closures_applied', 'n/a')}, "
              f"final pose std {_num(None if xy is None else math.hypot(*xy), '.2f')} m / "
              f"{_num(None if yaw is None else math.degrees(yaw), '.1f')} deg"]

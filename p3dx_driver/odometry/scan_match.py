@@ -77,6 +77,12 @@ class MatchResult:
     inliers: int
     rms_m: float
     iterations: int
+    #: The direction the match constrains least: the translation part (a unit xy vector) of the
+    #: information matrix's weakest eigenvector (in x, y and yaw times the scan's extent), and that
+    #: eigenvalue over the largest. Along a corridor it is the corridor's axis and a small share; a
+    #: rejected match has the defaults.
+    weak_axis: tuple[float, float] = (1.0, 0.0)
+    weak_ratio: float = 1.0
 
 
 class DistanceField:
@@ -281,7 +287,9 @@ def match(field: DistanceField, points_laser: np.ndarray, laser_mount: Pose2, gu
     cov[1, 1] = max(cov[1, 1], p.min_xy_std**2)
     cov[2, 2] = max(cov[2, 2], p.min_yaw_std**2)
     reason = "ok" if not weak.any() else "ok across the corridor only (unconstrained along it)"
-    return MatchResult(pose, cov, True, reason, n_in, rms, it)
+    axis = vec[:2, 0] / (float(np.hypot(*vec[:2, 0])) or 1.0)
+    return MatchResult(pose, cov, True, reason, n_in, rms, it, (float(axis[0]), float(axis[1])),
+                       float(eig[0] / eig[-1]))
 
 
 def _reject(guess: Pose2, reason: str, inliers: int, rms: float, iterations: int) -> MatchResult:

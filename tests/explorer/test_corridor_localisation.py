@@ -46,3 +46,19 @@ def test_a_featureless_corridor_fakes_no_arrival(goal_x: float) -> None:
     assert rec["outcome"] in ("reached", "unconfirmed"), rec
     if goal_x > 25.0:
         assert rec["reached"], rec  # the end wall is in sight from the goal: the pose is fixed there
+
+
+def test_an_office_corridor_with_doors_fakes_no_arrival_and_holds_its_length() -> None:
+    """A 43 m corridor lined with office doors in a 60 m procedural building, noise-free: the wheels are
+    perfect, so any error is the matcher's. Its door jambs and the scan-built walls' cell steps make each
+    match claim a fix along the corridor, and the fixes jump 5-15 cm from scan to scan, mostly backward.
+    Fused as they came, they left the estimate 1.4 m behind over the corridor and the mission arrived
+    1.34 m from its goal in truth (APE 1.7 %). Gated along their weak axis, they hold it to 0.1 m."""
+    from explorer.building_tasks import make_tasks
+    from p3dx_driver.sim.buildings import BuildingParams, generate_building
+
+    world = generate_building(22, BuildingParams(size_m=(60.0, 60.0), plan="office", people=0)).world
+    task = make_tasks(world, 2, 22, min_length_m=35.0, max_length_m=70.0)[1]
+    rec = run_task(world, task, "idle", OnnxPolicy(), time_limit_s=300.0)
+    assert rec["reached"] and not rec["false_reached"], rec
+    assert rec["truth_to_goal_m"] < 0.5 and rec["ape_rmse_pct"] < 0.5, rec

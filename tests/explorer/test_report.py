@@ -85,10 +85,12 @@ def test_localisation_health_in_the_text() -> None:
     summary = {
         "success": True, "outcome": "reached", "time_s": 1.0, "distance_m": 1.0, "collisions": 0,
         "collisions_source": "ground_truth", "min_clearance_m": 1.0, "safety_overrides": 0,
-        "localisation": {"match_rate": 0.968, "matches_rejected": 12, "scans_skipped": 3, "closures_applied": 2,
+        "localisation": {"match_rate": 0.968, "matches_rejected": 12, "matches_gated": 5, "scans_skipped": 3,
+                         "closures_applied": 2,
                          "final_pose_std_m": [0.018, 0.024, math.radians(0.6)], "lost_track": False}}
     text = summary_text(summary)
-    assert "  localisation: matches 97 % (12 rejected, 3 skipped), closures 2, final pose std 0.03 m / 0.6 deg" in text
+    assert ("  localisation: matches 97 % (12 rejected, 5 along a weak axis only, 3 skipped), closures 2, "
+            "final pose std 0.03 m / 0.6 deg") in text
     assert "WARNING" not in text
     summary["localisation"] = {"lost_track": True, "final_pose_std_m": [None, None, None]}  # inf std -> null
     text = summary_text(summary)

@@ -106,7 +106,9 @@ def _wall_doubling(grid) -> int:
 def test_a_loop_driven_twice(closure: bool) -> None:
     """Twice round a 24 m x 14 m ring corridor (133 m) with a real robot's odometry, gyro and scanner.
     With loop closure the error where the loop began is under 0.1 m on the second pass and the south
-    wall is one wall; without it the same run shows the wall twice in places."""
+    wall is one wall; without it the error there is over 0.15 m (0.25 m measured). Before the matcher's
+    weak-axis gate the run without closure also showed the south wall twice in places (3 or more
+    columns); it drifts too little for that now, so the wall count is asserted with the closure only."""
     world, route = corridor_loop(24.0, 14.0, seed=1)
     params = LocaliserParams() if closure else LocaliserParams(closure=None)
     res = run_trial(world, (*route[0], 0.0), 2 * 68.0 + 5.0, seed=1, route=[route[0]] + route[1:] * 2,
@@ -122,4 +124,4 @@ def test_a_loop_driven_twice(closure: bool) -> None:
         assert error[second_pass].max() < 0.1, error[second_pass].max()
         assert doubled == 0, doubled
     else:
-        assert doubled >= 3, doubled  # what the closure removes
+        assert error[second_pass].max() > 0.15, error[second_pass].max()  # what the closure removes
