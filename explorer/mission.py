@@ -4,8 +4,9 @@ Each cycle: read the SIP (which paces the loop at the robot's 10 Hz) and the new
 EKF (odometry, gyro, scan match); fold the scan into the node memory and decide whether a new target is
 due; build the policy state toward the current waypoint; run the ONNX policy (or, for a waypoint behind
 the robot, turn in place toward it); pass the action through the safety supervisor; send the command.
-Then, with the command on its way, the work no command waits for: the scan is added to the map, the matcher's field refreshed, and, when due, the global layer (IDLE
-or nearest frontier, backtracking through the planner) chooses the next waypoint, which steers from the
+Then, with the command on its way, the work no command waits for: the scan is added to the map, the
+matcher's field refreshed, and, when due, the global layer (IDLE or nearest frontier, backtracking
+through the planner) chooses the next waypoint, which steers from the
 next cycle on. That keeps the SIP-to-command path to a few milliseconds while a plan across a large map
 takes tens, as a planner thread would, but deterministically. The same code drives a real robot,
 MobileSim, and the emulator over pty or lockstep.
@@ -202,7 +203,8 @@ class Mission:
         self._stop_requested = False
         self._recent_scans = RecentScans()
         self._scan_movers: tuple[Scan | None, np.ndarray] = (None, np.zeros(0, dtype=bool))
-        # the kernels of the mover tests and the POI rules: compiled before the first cycle, not in it
+        # The cycle's numba kernels (grid lookups, mover tests, POI rules, node nearness, the block search),
+        # compiled or loaded from numba's cache before the first cycle, not in it.
         occupancy.compile_kernels()
         movers.compile_kernels()
         poi.compile_kernels()

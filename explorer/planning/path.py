@@ -940,7 +940,7 @@ def _band_weights(weights: np.ndarray, route: np.ndarray, b: int, f: int, y0: in
 
 
 def compile_kernels() -> None:
-    """Compile (or load from numba's cache) the block search now, not in a control cycle."""
+    """Compile (or load from numba's cache) the block search and the band lattice now, not in a cycle."""
     weights = np.ones((2, 2), dtype=np.float32)
     _weighted_astar(weights, 0, 0, 1, 1, 2.0)
     _band_weights(weights, np.zeros((1, 2), dtype=np.int64), 1, 1, 0, 0, 2, 2)
