@@ -1,6 +1,8 @@
 """``p3dx-explore``: reach a goal in an unknown building, mapping as it goes (GDAE).
 
 On the robot: ``p3dx-explore --port /dev/ttyUSB0 --laser rplidar:/dev/ttyUSB1 --goal 12 -3``.
+In MobileSim or AMRISim: ``p3dx-explore --port tcp://127.0.0.1:8101 --laser sim --goal 12 -3`` (the laser
+and the simulator's true pose come on the robot link).
 Dry run: ``p3dx-explore --emulator`` (an embedded world and goal), or with ``--world`` and ``--goal``.
 The goal is in metres in the frame of the robot's pose at start (x ahead, y to the left).
 Everything is logged to a ROS 2 bag and summarised in a run report.
@@ -16,6 +18,9 @@ from pathlib import Path
 
 import typer
 
+from dataclasses import dataclass, field
+from typing import Any
+
 from explorer.bag import BagLogger, GroundTruthFeed
 from explorer.mission import CycleInfo, Mission, MissionConfig
 from explorer.report import RunRecord, truth_in_map, write_report
@@ -23,6 +28,7 @@ from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.open_laser import open_laser, parse_laser_spec
+from p3dx_driver.lasers.sim_laser import SimLaserClient
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 
@@ -57,12 +63,37 @@ def _load_config(ctx: typer.Context, path: Path | None) -> Path | None:
 EMULATED_LASER = "rplidar"
 #: Range the emulated scanner's truth is cast to (m): an RPLIDAR A1's 12 m.
 EMULATED_RANGE_M = 12.0
+#: ``--laser sim``: the simulator's laser on the robot link.
+SIM_LASER = "sim"
+#: How long to wait for the simulator's first SIMSTAT before a run goes without truth (s).
+SIMSTAT_WAIT_S = 1.0
+
+
+@dataclass
+class _Truth:
+    """Where a run's truth comes from: our emulator (poses and contacts), or a simulator's SIMSTAT (poses).
+
+    :ivar source: an object with ``ground_truth`` (TruthSample list) and ``collision_events``.
+    :ivar start: the true pose when the mission starts, in the truth's world.
+    """
+
+    source: Any
+    start: tuple[float, float, float]
+    collisions_known: bool = True
+
+
+@dataclass
+class _SimulatorTruth:
+    """A simulator's SIMSTAT stream in the shape :class:`GroundTruthFeed` reads: poses, no contacts."""
+
+    ground_truth: list = field(default_factory=list)
+    collision_events: tuple = ()
 
 
 @app.command()
 def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m) in the robot's frame at start."),
             port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
-            laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, ..."),
+            laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, ..., or sim: MobileSim/AMRISim's laser on the robot link."),
             emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
             realtime: bool = typer.Option(False, "--realtime", help="With --emulator: serve robot and scanner on ptys in real time, as a robot would be."),
             laser_noise: float = typer.Option(0.0, "--laser-noise", min=0.0, help="With --emulator: scanner range noise, standard deviation (m)."),
@@ -112,13 +143,17 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax)
         with robot:  # from here on, every way out stops the robot, disables the motors and closes
             if not emulator:
-                scanner = open_laser(laser)  # type: ignore[arg-type]
+                scanner = SimLaserClient(robot) if laser == SIM_LASER else open_laser(laser)  # type: ignore[arg-type]
             try:
                 with scanner:
+                    if isinstance(scanner, SimLaserClient):
+                        scanner.start()  # one line and exit 1 now if the link carries no laser
+                    truth = _emulator_truth(site) if site is not None else \
+                        _simulator_truth(robot) if laser == SIM_LASER else None
                     default_bag = run_dir / ("bag.bag" if bag_format == "ros1" else "bag")
-                    _run(robot, scanner, policy, site, goal, run_dir, bag or default_bag, bag_format,
+                    _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
                          MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
-                                       time_limit_s=time_limit))
+                                       time_limit_s=time_limit), site)
             finally:
                 for server in servers:
                     server.stop()
@@ -143,16 +178,19 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     if goal is None:
         goal = between(pose, (*default_goal(world, pose), 0.0))[:2]
     kind = (laser or EMULATED_LASER).split(":", 1)[0]
-    parse_laser_spec(f"{kind}:lockstep://")
+    on_robot_link = kind == SIM_LASER
+    if not on_robot_link:
+        parse_laser_spec(f"{kind}:lockstep://")
     if realtime:  # the very path a robot takes: ptys, pyserial, real clock
         lock = threading.Lock()
-        servers = [PtyServer(site.robot, lock=lock),
-                   PtyServer(laser_device(kind, site, noise, dropout, 0), lock=lock)]
+        servers = [PtyServer(site.robot, lock=lock)]
+        if not on_robot_link:
+            servers.append(PtyServer(laser_device(kind, site, noise, dropout, 0), lock=lock))
         for server in servers:
             server.start()
         try:
             robot = P3dxRobot.connect(servers[0].port)
-            scanner = open_laser(f"{kind}:{servers[1].port}")
+            scanner = SimLaserClient(robot) if on_robot_link else open_laser(f"{kind}:{servers[1].port}")
         except BaseException:
             for server in servers:
                 server.stop()
@@ -161,16 +199,34 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
-    scanner = lockstep_scanner(kind, site, clock, noise, dropout)
+    scanner = SimLaserClient(robot) if on_robot_link else lockstep_scanner(kind, site, clock, noise, dropout)
     return robot, scanner, site, goal, []
 
 
-def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path: Path, bag_format: str,  # type: ignore[no-untyped-def]
-         config: MissionConfig) -> None:
+def _emulator_truth(site) -> _Truth:  # type: ignore[no-untyped-def]
+    return _Truth(site.robot, site.robot.true_pose)
+
+
+def _simulator_truth(robot: P3dxRobot) -> _Truth | None:
+    """The simulator's true pose from SIMSTAT, when it answers SIM_STAT within :data:`SIMSTAT_WAIT_S`;
+    None (a run without truth, said in the report) when it does not."""
+    robot.request_sim_stat()
+    deadline = robot.clock.now() + SIMSTAT_WAIT_S
+    while not robot.sim_truth and robot.clock.now() < deadline:
+        robot.pump(deadline - robot.clock.now())
+    if not robot.sim_truth:
+        typer.echo("p3dx-explore: the simulator sends no SIMSTAT; this run has no ground truth", err=True)
+        return None
+    first = robot.sim_truth[-1]
+    return _Truth(_SimulatorTruth(robot.sim_truth), (first.x, first.y, first.yaw), collisions_known=False)
+
+
+def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
+         bag_format: str, config: MissionConfig, site=None) -> None:  # type: ignore[no-untyped-def]
     interactive = sys.stdout.isatty()
     logger = BagLogger(bag_path, fmt=bag_format).open()  # type: ignore[arg-type]
-    start_truth = site.robot.true_pose if site is not None else None
-    truth_feed = GroundTruthFeed(logger, site.robot, start_truth) if site is not None else None
+    start_truth = truth.start if truth is not None else None
+    truth_feed = GroundTruthFeed(logger, truth.source, truth.start) if truth is not None else None
 
     def on_cycle(c: CycleInfo) -> None:
         logger.sip(c.state)
@@ -217,9 +273,12 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
     finally:
         signal.signal(signal.SIGINT, previous)
         logger.close()
-    truth = truth_in_map(site.robot.ground_truth, start_truth) if site is not None else None
-    collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in site.robot.collision_events] if site is not None else []
+    truth_xy = truth_in_map(truth.source.ground_truth, start_truth) if truth is not None else None
+    collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in truth.source.collision_events] \
+        if truth is not None else []
     extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy}
+    if truth is not None:
+        extra["truth_source"] = "emulator" if truth.collisions_known else "simulator SIMSTAT (pose only)"
     if site is not None:
         extra["emulator_collisions"] = site.robot.collisions
     if result.localisation is not None:
@@ -227,8 +286,10 @@ def _run(robot: P3dxRobot, scanner, policy, site, goal, run_dir: Path, bag_path:
     if result.arrival is not None:
         extra["arrival_check"] = {"confident": result.arrival.confident, "reason": result.arrival.reason,
                                   "std_toward_goal_m": round(result.arrival.std_toward_goal_m, 4)}
-    files = write_report(run_dir, RunRecord.from_mission(result, goal, memory=mission.memory, truth=truth,
-                                                         collision_points=collisions, extra=extra), grid=mission.grid)
+    files = write_report(run_dir, RunRecord.from_mission(result, goal, memory=mission.memory, truth=truth_xy,
+                                                         collision_points=collisions, extra=extra,
+                                                         truth_knows_contacts=truth is None or truth.collisions_known),
+                         grid=mission.grid)
     typer.echo(("\n" if interactive else "") + files.text)
     if not result.success:
         raise SystemExit(2)

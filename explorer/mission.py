@@ -370,7 +370,8 @@ class Mission:
 
     def _device_seconds(self) -> float:
         """Time the emulated devices behind lockstep links have used (0 on real links): not our compute."""
-        return sum(getattr(link, "device_seconds", 0.0) for link in (self.robot.link, self.laser.link))
+        links = {id(link): link for link in (self.robot.link, self.laser.link)}  # one link for --laser sim
+        return sum(getattr(link, "device_seconds", 0.0) for link in links.values())
 
     @staticmethod
     def _record(rec: MissionResult, state: RobotState, scan: Scan, new_scan: bool, pose: Pose2, d: Decision | None,

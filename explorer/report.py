@@ -53,6 +53,8 @@ class RunRecord:
         (:func:`truth_in_map`), or None on a real robot.
     :ivar collision_points: (x, y) where ground-truth contacts began (emulator); their number is the
         report's ``collisions`` when truth is given, else ``contacts`` (bumper/stall onsets) is.
+    :ivar truth_knows_contacts: False for a truth of poses alone (a simulator's SIMSTAT): the report then
+        counts the robot's own bumper and stall onsets, as on a real robot.
     :ivar cycle_times_s: control-path compute of every cycle, SIP in to command out (s).
     :ivar cycle_totals_s: every cycle's whole compute, with the work run after the command (s).
     :ivar extra: more fields for summary.json (JSON-serialisable).
@@ -72,6 +74,7 @@ class RunRecord:
     waypoints: Sequence[Sequence[float]] = ()
     truth: Any = None
     collision_points: Sequence[Sequence[float]] = ()
+    truth_knows_contacts: bool = True
     open_nodes: Any = None
     visited_nodes: Any = None
     deleted_nodes: Any = None
@@ -87,7 +90,7 @@ class RunRecord:
     @classmethod
     def from_mission(cls, result: Any, goal: tuple[float, float], *, memory: Any = None, truth: Any = None,
                      collision_points: Sequence[Sequence[float]] = (), pois: Any = None,
-                     extra: Mapping[str, Any] | None = None) -> RunRecord:
+                     extra: Mapping[str, Any] | None = None, truth_knows_contacts: bool = True) -> RunRecord:
         """Build from an :class:`explorer.mission.MissionResult` (and the node memory, if any)."""
         return cls(
             outcome=result.outcome, goal=(float(goal[0]), float(goal[1])), reason=result.reason,
@@ -96,7 +99,7 @@ class RunRecord:
             cycle_totals_s=list(getattr(result, "cycle_total_s", ())),
             trajectory=np.asarray(result.trajectory, dtype=float).reshape(-1, 4) if result.trajectory else None,
             waypoints=list(result.waypoints), truth=truth, collision_points=list(collision_points),
-            open_nodes=getattr(memory, "open", None), visited_nodes=getattr(memory, "visited", None),
+            truth_knows_contacts=truth_knows_contacts, open_nodes=getattr(memory, "open", None), visited_nodes=getattr(memory, "visited", None),
             deleted_nodes=getattr(memory, "deleted", None), pois=pois,
             safety_rules=[e.rule for e in getattr(result, "safety_events", ())],
             first_motion_s=getattr(result, "first_motion_s", None), extra=dict(extra or {}))
@@ -163,7 +166,8 @@ def summarise(record: RunRecord) -> dict[str, Any]:
     """summary.json's content."""
     traj = None if record.trajectory is None else np.asarray(record.trajectory, dtype=float)
     truth = None if record.truth is None else np.asarray(record.truth, dtype=float)
-    collisions = len(record.collision_points) if truth is not None else record.contacts
+    contacts_truth = truth is not None and record.truth_knows_contacts
+    collisions = len(record.collision_points) if contacts_truth else record.contacts
     start = record.start
     if start is None and traj is not None and len(traj):
         start = (float(traj[0, 1]), float(traj[0, 2]))
@@ -184,7 +188,7 @@ def summarise(record: RunRecord) -> dict[str, Any]:
         "first_motion_s": record.first_motion_s,
         "distance_m": float(record.distance_m),
         "collisions": int(collisions),
-        "collisions_source": "ground_truth" if truth is not None else "bumpers_and_stalls",
+        "collisions_source": "ground_truth" if contacts_truth else "bumpers_and_stalls",
         "contacts": int(record.contacts),
         "min_clearance_m": float(record.min_clearance_m),
         "cycle_time": cycle_stats_ms(record.cycle_times_s),

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -22,6 +23,7 @@ from p3dx_driver.params import RobotParams, params_for
 from p3dx_driver.protocol import commands as cmd
 from p3dx_driver.protocol.config import ConfigPacket, parse_config
 from p3dx_driver.protocol.framing import Frame, FrameDecoder
+from p3dx_driver.protocol.sim import SIMSTAT_CONTINUOUS, SIMSTAT_PACKET, SIMSTAT_STOP, parse_simstat, sim_stat
 from p3dx_driver.protocol.sip import (
     CONFIG_PACKET,
     ENCODER_PACKET,
@@ -39,6 +41,7 @@ from p3dx_driver.protocol.sip import (
     parse_sip,
 )
 from p3dx_driver.sim.kinematics import wrap_angle
+from p3dx_driver.sim.truth import TruthSample
 from p3dx_driver.transport.link import Link, open_link
 
 log = logging.getLogger(__name__)
@@ -152,6 +155,12 @@ class P3dxRobot:
         self._setpoint = (0, 0)  # (mm/s, deg/s) last commanded
         self._last_clamp_warning = -math.inf
         self._closed = False
+        #: Handlers of packet types this client does not parse itself (a simulated laser's chunks).
+        self._listeners: dict[int, list[Callable[[Frame, float], None]]] = {}
+        #: The simulator's true pose at every SIMSTAT (MobileSim/AMRISim after :meth:`request_sim_stat`),
+        #: in its world frame; empty for a real robot.
+        self.sim_truth: list[TruthSample] = []
+        self.malformed_simstats = 0
 
     # ------------------------------------------------------------------ life cycle
     @classmethod
@@ -316,6 +325,35 @@ class P3dxRobot:
         self._setpoint = (0, 0)
         self._send(cmd.estop())
 
+    def request_sim_stat(self, on: bool = True) -> None:
+        """Ask a simulator for SIMSTAT before every SIP (its true pose fills :attr:`sim_truth`), or stop.
+        A real controller ignores the command (firmware_protocol.md §9.1)."""
+        self._require_link()
+        self._send(sim_stat(SIMSTAT_CONTINUOUS if on else SIMSTAT_STOP))
+
+    def add_listener(self, packet_types: Iterable[int], handler: Callable[[Frame, float], None]) -> None:
+        """Call ``handler(frame, arrival_time)`` for every packet of these types, as it is read.
+
+        How a device that speaks inside the robot link (the simulator's laser) gets its packets without a
+        second reader on the link: whoever reads the robot (:meth:`read_state`, :meth:`pump`) hands them on."""
+        for t in packet_types:
+            self._listeners.setdefault(int(t), []).append(handler)
+
+    def remove_listener(self, handler: Callable[[Frame, float], None]) -> None:
+        for handlers in self._listeners.values():
+            while handler in handlers:
+                handlers.remove(handler)
+
+    def pump(self, timeout: float) -> None:
+        """Read and handle what arrives within ``timeout`` s (returning early once anything does): SIPs
+        queue for :meth:`read_state`, other packets go to their listeners.
+
+        :raises LinkError: the link failed (the next :meth:`read_state` reconnects).
+        """
+        if self._closed:
+            raise ConnectionLost("the robot connection is closed")
+        self._pump(timeout)
+
     def send_raw(self, packet: bytes) -> None:
         """Send a pre-built command packet (see :mod:`p3dx_driver.protocol.commands`)."""
         self._require_link()
@@ -385,8 +423,23 @@ class P3dxRobot:
                 self.encoder = parse_encoder(frame.payload)
             except PacketError as exc:
                 log.warning("dropped a malformed ENCODER packet: %s", exc)
+        elif frame.type == SIMSTAT_PACKET:
+            self._on_simstat(frame)
         elif frame.type in RESET_PACKETS and self.connected:
             self._mark_lost("the microcontroller reset")
+        for handler in self._listeners.get(frame.type, ()):
+            handler(frame, self.clock.now())
+
+    def _on_simstat(self, frame: Frame) -> None:
+        try:
+            stat = parse_simstat(frame.payload)
+        except PacketError as exc:
+            self.malformed_simstats += 1
+            log.warning("dropped a malformed SIMSTAT packet: %s", exc)
+            return
+        s = self.state
+        self.sim_truth.append(TruthSample(self.clock.now(), *stat.pose, s.v if s else 0.0, s.w if s else 0.0,
+                                          s.stalled if s else False))
 
     def _on_sip(self, sip: StandardSip) -> None:
         p = self.params

@@ -23,6 +23,7 @@ from p3dx_driver.protocol import commands as cmd
 from p3dx_driver.protocol.commands import Command, ReceivedCommand, decode_command
 from p3dx_driver.protocol.config import ConfigPacket, encode_config
 from p3dx_driver.protocol.framing import FrameDecoder, encode_frame
+from p3dx_driver.protocol import sim
 from p3dx_driver.protocol.sip import (
     FLAG_ESTOP,
     FLAG_MOTORS,
@@ -39,6 +40,7 @@ from p3dx_driver.protocol.sip import (
     encode_sip,
 )
 from p3dx_driver.sim.kinematics import MotionLimits, integrate_pose, ramp, wrap_angle
+from p3dx_driver.sim.truth import TruthSample
 from p3dx_driver.errors import ProtocolError
 
 #: Seconds of silence at a new baud rate after which both sides fall back (ARIA change log: ~0.5 s).
@@ -49,6 +51,12 @@ ESTOP_DECEL_RAD_S2 = math.radians(500.0)
 #: Commands an ESTOP in progress drops until the robot stands still (AMRISim's ``eStopInProgress``).
 _MOTION_COMMANDS = frozenset({Command.VEL, Command.RVEL, Command.ROTATE, Command.VEL2, Command.MOVE,
                               Command.HEAD, Command.DHEAD, Command.STOP})
+#: The simulator's commands this emulator answers (firmware_protocol.md §9.1); SIM_SET_POSE is read apart.
+_SIM_COMMANDS = frozenset({sim.SimCommand.SIM_LRF_ENABLE, sim.SimCommand.OLD_LRF_ENABLE,
+                           sim.SimCommand.SIM_LRF_SET_FOV_START, sim.SimCommand.OLD_LRF_CFG_START,
+                           sim.SimCommand.SIM_LRF_SET_FOV_END, sim.SimCommand.OLD_LRF_CFG_END,
+                           sim.SimCommand.SIM_LRF_SET_RES, sim.SimCommand.OLD_LRF_CFG_INC,
+                           sim.SimCommand.SIM_STAT, sim.SimCommand.SIM_RESET})
 #: Motor power is cut for this long after a stall (CONFIG StallCount, 200 ms).
 STALL_COUNT_S = 0.2
 #: Stalls closer together than this are one continued contact, counted as one collision.
@@ -61,6 +69,9 @@ RESET_PACKET_TYPE = 0xFF
 #: ramps (longer when steady), over 2.5 s of history, far more than a scanner's batch of beams spans.
 POSE_TRACK_LEN = 256
 
+#: The simulated laser's truth: ranges (m, +inf for no return) of beams at angles (rad, laser frame), now.
+SimLaserSource = Callable[[float, np.ndarray], np.ndarray]
+
 #: A collision check: (from_pose, to_pose) -> (fraction, contact). ``fraction`` in [0, 1] is how much of
 #: that move (position linear, heading the short way) the robot's footprint can make before contact (1.0:
 #: free); ``contact`` is where it touches, (x ahead, y left) in the robot frame, or None. The emulator
@@ -71,19 +82,6 @@ CollisionCheck = Callable[[tuple[float, float, float], tuple[float, float, float
 #: Bumper segments per ring (the P3-DX's optional front and rear bumpers have 5 each; ARCOS reports
 #: front segments in stall-and-bumpers bits 9-15 and rear ones in bits 1-7, segment 1 on the robot's left).
 BUMPER_SEGMENTS = 5
-
-
-@dataclass(frozen=True, slots=True)
-class TruthSample:
-    """The robot's true state at one SIP, for evaluation: what every claim in a report is checked against."""
-
-    t: float
-    x: float
-    y: float
-    yaw: float
-    v: float
-    w: float
-    stalled: bool
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +211,9 @@ class ArcosEmulator:
         self.ground_truth: list[TruthSample] = []
         self.packets_received = 0
         self.commands_ignored = 0
+        #: What the simulator's laser sees (set by the :class:`~p3dx_driver.emulator.site.Site` that places
+        #: the robot in a world); None: a robot with no simulated laser, which ignores SIM_LRF_ENABLE.
+        self.sim_laser: SimLaserSource | None = None
         self._restore_defaults()
 
     # ------------------------------------------------------------------ defaults and status
@@ -229,6 +230,11 @@ class ArcosEmulator:
         self.motion.trans_target = self.motion.rot_target = 0.0
         self.motion.wheel_targets = self.motion.heading_target = self.motion.move_remaining = None
         self.bumpstall = 0
+        self._lrf_mode = sim.LRF_OFF
+        self._lrf_fov = (-90.0, 90.0)
+        self._lrf_resolution = 1.0
+        self._simstat_mode = sim.SIMSTAT_STOP
+        self._moved_by_set_pose = False
 
     @property
     def now(self) -> float:
@@ -275,6 +281,9 @@ class ArcosEmulator:
             self._last_rx = now
             self.watchdog_tripped = False
             self._baud_fallback = None
+            if frame.type == sim.SimCommand.SIM_SET_POSE and self.state is SyncState.OPEN:
+                self._set_pose(frame.payload)  # three int32 after a type byte, not an ARCOS argument
+                continue
             try:
                 self._handle(decode_command(frame))
             except ProtocolError:
@@ -448,6 +457,8 @@ class ArcosEmulator:
             self.sonar_on = bool(a)
         elif n == Command.BUMPSTALL:
             self.bumpstall = a
+        elif n in _SIM_COMMANDS:
+            self._sim_command(n, a)
         elif n == Command.HOSTBAUD:
             rates = {v: k for k, v in cmd.HOSTBAUD_INDEX.items()}
             if a in rates and self.config.auto_baud and self.config.honour_hostbaud:
@@ -455,6 +466,67 @@ class ArcosEmulator:
                 self.baud = rates[a]
         else:
             self.commands_ignored += 1
+
+    # ------------------------------------------------------------------ the simulator's extension
+    def _sim_command(self, n: int, a: int) -> None:
+        """SIM_LRF_* (and ARIA's SRISim forms), SIM_STAT and SIM_RESET, as AMRISim reads them."""
+        c = sim.SimCommand
+        if n in (c.SIM_LRF_ENABLE, c.OLD_LRF_ENABLE):
+            self._lrf_mode = sim.LRF_OFF if a == 0 or self.sim_laser is None else (
+                sim.LRF_EXTENDED if a == sim.LRF_EXTENDED else sim.LRF_STANDARD)
+        elif n in (c.SIM_LRF_SET_FOV_START, c.OLD_LRF_CFG_START):
+            self._lrf_fov = (float(a), self._lrf_fov[1])
+        elif n in (c.SIM_LRF_SET_FOV_END, c.OLD_LRF_CFG_END):
+            self._lrf_fov = (self._lrf_fov[0], float(a))
+        elif n in (c.SIM_LRF_SET_RES, c.OLD_LRF_CFG_INC):
+            if a > 0:
+                self._lrf_resolution = a / 100.0
+        elif n == c.SIM_STAT:
+            if a == sim.SIMSTAT_ONCE:
+                self._out += sim.encode_simstat(self._simstat())
+            elif a in (sim.SIMSTAT_STOP, sim.SIMSTAT_CONTINUOUS):
+                self._simstat_mode = a
+        elif n == c.SIM_RESET:
+            self.odometry = replace_odometry(self.odometry)
+            self.true_pose = tuple(float(v) for v in self.config.start_pose)
+            self._moved_by_set_pose = True
+
+    def _set_pose(self, payload: bytes) -> None:
+        """SIM_SET_POSE: the true pose jumps (odometry does not), as AMRISim's setSimulatorPose."""
+        try:
+            self.true_pose = sim.decode_set_pose(payload)
+        except ProtocolError:
+            self.commands_ignored += 1
+            return
+        self._moved_by_set_pose = True
+
+    def _simstat(self) -> sim.SimStat:
+        x, y, th = self.true_pose
+        step_ms = round(self.config.sip_cycle_s * 1000)
+        return sim.SimStat(flags=0, sim_interval_ms=step_ms, real_interval_ms=step_ms, last_interval_ms=step_ms,
+                           x_mm=int(x * 1000.0), y_mm=int(y * 1000.0), z_mm=0, th_deg=round(math.degrees(th)))
+
+    def _sim_laser_packets(self) -> bytes:
+        """One whole scan from the true pose now, in chunks of 32, as AMRISim sends after each SIP."""
+        assert self.sim_laser is not None
+        start, end = self._lrf_fov
+        total = sim.stage_sample_count(start, end, self._lrf_resolution)
+        angles = np.radians(np.asarray(sim.stage_beam_angles_deg(start, end, total)))
+        ranges = self.sim_laser(self._t, angles)
+        mm = np.where(np.isfinite(ranges), np.minimum(ranges * 1000.0, sim.NO_RETURN_MM), sim.NO_RETURN_MM).astype(int)
+        out = bytearray()
+        o = self.odometry
+        for first in range(0, total, sim.MAX_READINGS_PER_PACKET):
+            part = tuple(int(v) for v in mm[first:first + sim.MAX_READINGS_PER_PACKET])
+            if self._lrf_mode == sim.LRF_EXTENDED:
+                refl = tuple(0 if r >= sim.NO_RETURN_MM else 1 for r in part)
+                chunk = sim.SimLaserChunk(total, first, part, refl, None, 1 if self._moved_by_set_pose else 0)
+                self._moved_by_set_pose = False
+            else:
+                pose = (_wrap16(round(o.x * 1000.0)), _wrap16(round(o.y * 1000.0)), round(math.degrees(o.th)))
+                chunk = sim.SimLaserChunk(total, first, part, (), pose)
+            out += sim.encode_sim_laser(chunk)
+        return bytes(out)
 
     # ------------------------------------------------------------------ physics
     def _targets(self) -> tuple[float, float]:
@@ -570,9 +642,13 @@ class ArcosEmulator:
             charge_state=0, rotvel_x10=round(math.degrees((o.right_speed - o.left_speed) / p.track_m) * 10),
             fault_flags=0, moving=moving,
         )
+        if self._simstat_mode == sim.SIMSTAT_CONTINUOUS:
+            self._out += sim.encode_simstat(self._simstat())  # AMRISim: SIMSTAT, the SIP, then the laser
         if self._gyro_on:
             self._out += encode_gyro(self._gyro_packet())  # extended packets precede the SIP they belong to
         self._out += encode_sip(sip)
+        if self._lrf_mode != sim.LRF_OFF and self.sim_laser is not None:
+            self._out += self._sim_laser_packets()
         if self._encoder_mode:
             ticks_mm = self.config_packet().ticks_mm
             self._out += encode_encoder(EncoderPacket(round(o.left_travel_m * 1000 * ticks_mm),

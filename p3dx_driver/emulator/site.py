@@ -24,6 +24,7 @@ from p3dx_driver.emulator.arcos_robot import ArcosEmulator, Contact, EmulatorCon
 from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
+from p3dx_driver.protocol.sim import NO_RETURN_MM
 from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.raycast import compile_kernels
@@ -51,6 +52,8 @@ class Site:
         self.walkers_yield = walkers_yield
         self._walkers_t = now
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
+        # The simulator's laser on the robot link (SIM_LRF_*), an LMS200 as AMRISim models it: range 32.767 m.
+        self.robot.sim_laser = self.laser_source(NO_RETURN_MM / 1000.0)
         #: The body the world is tested against.
         self.footprint = self.robot.params.footprint
         self._cover = tuple((x, y, r, math.hypot(x, y)) for x, y, r in self.footprint.covering_discs)

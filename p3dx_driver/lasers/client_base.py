@@ -120,7 +120,7 @@ class LaserClient(ABC):
                 raise LaserError(f"no complete scan from {self.kind} on {self.url} within {timeout:.2f} s")
             wait = min(deadline, self._last_data + limit) - now
             try:
-                data = self.link.read(max(0.0, wait) + 1e-6)
+                data = self._receive(max(0.0, wait) + 1e-6)
             except LinkError as exc:
                 self._mark_lost()
                 raise ScannerStalled(f"{self.kind} on {self.url} is gone: {exc}") from None
@@ -139,7 +139,7 @@ class LaserClient(ABC):
         """
         self._ensure_streaming()
         try:
-            data = self.link.read(0.0)
+            data = self._receive(0.0)
         except LinkError as exc:
             self._mark_lost()
             raise ScannerStalled(f"{self.kind} on {self.url} is gone: {exc}") from None
@@ -175,7 +175,7 @@ class LaserClient(ABC):
             left = deadline - self.clock.now()
             if left <= 0:
                 return False
-            data = self.link.read(left)
+            data = self._receive(left)
             if data:
                 self._feed(data, self.clock.now())
         return True
@@ -184,7 +184,7 @@ class LaserClient(ABC):
         """Reopen the link and restart streaming (after a stall). :raises ScannerStalled: not back yet."""
         self._require_open()
         try:
-            self.link.reopen()
+            self._reopen()
         except LinkError as exc:
             raise ScannerStalled(f"{self.kind} on {self.url} is still gone: {exc}") from None
         self._pending.clear()
@@ -219,7 +219,7 @@ class LaserClient(ABC):
             self.stop()
         self._closed = True
         self.connected = False
-        self.link.close()
+        self._release()
 
     def __enter__(self) -> LaserClient:
         return self
@@ -246,6 +246,20 @@ class LaserClient(ABC):
         """Decode bytes that arrived at ``now``; call :meth:`_data_seen` on valid data and
         :meth:`_deliver` for each complete scan."""
 
+    def _receive(self, timeout: float) -> bytes:
+        """Bytes from the scanner within ``timeout`` s (returning early once any arrive). A client whose
+        scans come inside another device's packets (the simulator's laser on the robot link) reads that
+        device here and delivers its scans itself, returning no bytes."""
+        return self.link.read(timeout)
+
+    def _reopen(self) -> None:
+        """Reopen the scanner's port for a recovery (:class:`LinkError` while it is still gone)."""
+        self.link.reopen()
+
+    def _release(self) -> None:
+        """Let the port go at :meth:`close`."""
+        self.link.close()
+
     def _data_seen(self, now: float) -> None:
         self._last_data = now
         self._awaiting_first = False
@@ -260,7 +274,7 @@ class LaserClient(ABC):
         limit = self.clock.now() + max_s
         dropped = 0
         while self.clock.now() < limit:
-            data = self.link.read(min(quiet_s, max(0.0, limit - self.clock.now())))
+            data = self._receive(min(quiet_s, max(0.0, limit - self.clock.now())))
             if not data:
                 break
             dropped += len(data)
