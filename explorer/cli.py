@@ -141,10 +141,10 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                 raise ConfigError("--goal X Y is required on a real robot")
             assert port is not None and laser is not None
             site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax)
-        with robot:  # from here on, every way out stops the robot, disables the motors and closes
-            if not emulator:
-                scanner = SimLaserClient(robot) if laser == SIM_LASER else open_laser(laser)  # type: ignore[arg-type]
-            try:
+        try:
+            with robot:  # from here on, every way out stops the robot, disables the motors and closes
+                if not emulator:
+                    scanner = SimLaserClient(robot) if laser == SIM_LASER else open_laser(laser)  # type: ignore[arg-type]
                 with scanner:
                     if isinstance(scanner, SimLaserClient):
                         scanner.start()  # one line and exit 1 now if the link carries no laser
@@ -154,9 +154,9 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                     _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
                          MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
                                        time_limit_s=time_limit), site)
-            finally:
-                for server in servers:
-                    server.stop()
+        finally:  # the emulator's servers outlive the robot's close, so its stop sequence reaches them
+            for server in servers:
+                server.stop()
 
 
 def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,

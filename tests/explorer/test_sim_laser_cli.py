@@ -61,3 +61,12 @@ def test_a_robot_whose_link_carries_no_laser_is_told_in_one_line(tmp_path: Path)
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [f"p3dx-explore: error: {NO_SIM_LASER}"]
+
+
+def test_a_real_time_dry_run_stops_the_robot_before_its_servers_go(tmp_path: Path) -> None:
+    proc = subprocess.run([*CLI, "--emulator", "--realtime", "--laser", "sim", "--world", "simple_rooms", "--goal", "3",
+                           "0", "--time-limit", "60", "--report", str(tmp_path)], capture_output=True, text=True,
+                          timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert "could not send the stop sequence" not in proc.stderr  # the pty was still served at close
+    assert json.loads((tmp_path / "summary.json").read_text())["success"]
