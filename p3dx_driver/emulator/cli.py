@@ -13,12 +13,13 @@ from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
 from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
+from p3dx_driver.emulator.lms2xx_device import Lms2xxConfig, Lms2xxDevice
 from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice
 from p3dx_driver.emulator.server import PtyServer, TcpServer
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.client_base import LaserClient
-from p3dx_driver.lasers.open_laser import connect_laser, parse_laser_spec
+from p3dx_driver.lasers.open_laser import LMS_KINDS, connect_laser, parse_laser_spec
 from p3dx_driver.params import params_for
 from p3dx_driver.sim.world_spec import default_start, load_world
 from p3dx_driver.transport.lockstep import LockstepLink
@@ -26,12 +27,17 @@ from p3dx_driver.transport.lockstep import LockstepLink
 app = typer.Typer(add_completion=False, help=__doc__)
 
 
-def laser_device(kind: str, site: Site, noise: float, dropout: float, seed: int) -> RplidarDevice | HokuyoDevice:
-    """An emulated scanner of the kind a laser spec names (``rplidar-a2``, ``hokuyo``, ...), on the site's robot."""
+def laser_device(kind: str, site: Site, noise: float, dropout: float,
+                 seed: int) -> RplidarDevice | HokuyoDevice | Lms2xxDevice:
+    """An emulated scanner of the kind a laser spec names (``rplidar-a2``, ``hokuyo``, ``lms200``, ...), on the
+    site's robot."""
     name, model, _, _, baud = parse_laser_spec(f"{kind}:emulated")
     if name == "rplidar":
         config = RplidarConfig(model=model or "A1", baud=baud, noise_std_m=noise, dropout_prob=dropout, seed=seed)
         return RplidarDevice(site.laser_source(config.limits.range_max), config, now=site.robot.now)
+    if name in LMS_KINDS:
+        lconfig = Lms2xxConfig(model=name.upper(), noise_std_m=noise, dropout_prob=dropout, seed=seed)
+        return Lms2xxDevice(site.laser_source(lconfig.range_max_m), lconfig, now=site.robot.now)
     hconfig = HokuyoConfig(model=model or "URG-04LX", baud=baud, noise_std_m=noise, dropout_prob=dropout, seed=seed)
     return HokuyoDevice(site.laser_source(hconfig.params.dmax_mm / 1000.0), hconfig, now=site.robot.now)
 
@@ -50,7 +56,7 @@ def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="
           link: Path | None = typer.Option(None, "--link", help="With --pty: also create this symlink to the robot's pty."),
           world: str = typer.Option("default", "--world", help="'default', 'procedural:SEED', a bundled map (simple_rooms, cave, autolab, hospital_section, hospital_narrow), or a map_server .yaml file."),
           start: tuple[float, float, float] | None = typer.Option(None, "--start", help="Start pose X Y THETA (m, m, rad) in the world; default: a free spot near the map's lower-left corner."),
-          laser: str | None = typer.Option(None, "--laser", help="Also serve a scanner on a pty: rplidar, rplidar-a2, hokuyo, hokuyo-utm-30lx, ..."),
+          laser: str | None = typer.Option(None, "--laser", help="Also serve a scanner on a pty: rplidar, rplidar-a2, hokuyo, hokuyo-utm-30lx, lms200, lms291, ..."),
           laser_link: Path | None = typer.Option(None, "--laser-link", help="With --laser: a symlink to the scanner's pty."),
           laser_noise: float = typer.Option(0.01, min=0.0, help="Scanner range noise, standard deviation (m)."),
           laser_dropout: float = typer.Option(0.01, min=0.0, max=1.0, help="Probability that a beam returns nothing."),

@@ -7,12 +7,16 @@ Spec grammar: ``KIND[-MODEL]:PORT[@BAUD]``
   ``rplidar-express`` / ``rplidar-a2-express`` use EXPRESS_SCAN.
 * KIND ``hokuyo``, MODEL ``urg-04lx`` or ``utm-30lx`` (the protocol module's parameter sets); default
   115200 baud (moot over USB).
+* KIND ``lms200`` or ``lms291`` (SICK LMS2xx over RS-232 / RS-422), MODEL ``half`` for 0.5 deg (361
+  values) instead of 1 deg (181); BAUD is the rate to stream at (default 38400; 500000 for an LMS291 on
+  RS-422): the port opens at the scanner's power-on 9600 and the client switches it.
 * PORT a device path (``/dev/ttyUSB1``), ``tcp://HOST:PORT``, or ``lockstep://`` for an emulated scanner
   on a fake clock (``clock``, shared with the robot's lockstep link so both run on one time base), in a
   round room of 3 m radius unless ``range_source`` supplies the truth.
 
 Examples: ``rplidar:/dev/ttyUSB1``, ``rplidar-a2:/dev/ttyUSB1``, ``rplidar-a3:/dev/ttyUSB1@256000``,
-``hokuyo:/dev/ttyACM0``, ``hokuyo-utm-30lx:lockstep://``.
+``hokuyo:/dev/ttyACM0``, ``hokuyo-utm-30lx:lockstep://``, ``lms200:/dev/ttyUSB1``,
+``lms291-half:/dev/ttyUSB1@500000``.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from p3dx_driver.clock import Clock, FakeClock
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.hokuyo.client import MODEL_PREFIXES, HokuyoClient
+from p3dx_driver.lasers.lms2xx import protocol as lms
+from p3dx_driver.lasers.lms2xx.client import Lms2xxClient
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.lasers.rplidar.client import RplidarClient
 from p3dx_driver.transport.link import Link, open_link
@@ -31,15 +37,18 @@ from p3dx_driver.transport.link import Link, open_link
 if TYPE_CHECKING:
     from p3dx_driver.emulator.rplidar_device import RangeSource
 
-_SPEC = re.compile(r"^(?P<kind>[a-z]+)(?:-(?P<model>[a-z0-9-]+?))?(?P<express>-express)?:(?P<port>.+?)(?:@(?P<baud>\d+))?$")
+_SPEC = re.compile(r"^(?P<kind>[a-z][a-z0-9]*?)(?:-(?P<model>[a-z0-9-]+?))?(?P<express>-express)?:(?P<port>.+?)(?:@(?P<baud>\d+))?$")
 _HOKUYO = {name.lower(): name for name in MODEL_PREFIXES}
 LOCKSTEP = "lockstep://"
+#: The SICK kinds: one protocol, the LMS291 also on RS-422 at 500 kbaud.
+LMS_KINDS = ("lms200", "lms291")
 
 
 def parse_laser_spec(spec: str) -> tuple[str, str | None, bool, str, int]:
     """``(kind, model, express, port, baud)`` of a spec. :raises ConfigError: one line, with the forms."""
     m = _SPEC.match(spec.strip())
-    forms = "use rplidar[-a1|-a2|-a3|-s1][-express]:PORT[@BAUD] or hokuyo[-urg-04lx|-utm-30lx]:PORT"
+    forms = ("use rplidar[-a1|-a2|-a3|-s1][-express]:PORT[@BAUD], hokuyo[-urg-04lx|-utm-30lx]:PORT or "
+             "lms200|lms291[-half]:PORT[@BAUD]")
     if not m:
         raise ConfigError(f"bad laser spec {spec!r}: {forms}")
     kind, model, express, port = m["kind"], m["model"], bool(m["express"]), m["port"]
@@ -56,6 +65,15 @@ def parse_laser_spec(spec: str) -> tuple[str, str | None, bool, str, int]:
             raise ConfigError(f"unknown Hokuyo model {model!r} in {spec!r}; known: {', '.join(_HOKUYO)}")
         name = _HOKUYO[model] if model else None
         default_baud = 115200
+    elif kind in LMS_KINDS:
+        if express or model not in (None, "half"):
+            raise ConfigError(f"bad laser spec {spec!r}: an LMS2xx takes only '-half' (0.5 deg)")
+        name = model
+        default_baud = 38400
+        top = 500000 if kind == "lms291" else 38400
+        if m["baud"] and (int(m["baud"]) not in lms.BAUD_CODES or int(m["baud"]) > top):
+            raise ConfigError(f"an {kind.upper()} streams at {', '.join(str(b) for b in sorted(lms.BAUD_CODES) if b <= top)}"
+                              f" baud, not {m['baud']}")
     else:
         raise ConfigError(f"unknown laser kind {kind!r} in {spec!r}: {forms}")
     return kind, name, express, port, int(m["baud"]) if m["baud"] else default_baud
@@ -78,7 +96,7 @@ def open_laser(spec: str, *, clock: Clock | None = None, range_source: RangeSour
     else:
         if isinstance(clock, FakeClock):
             raise ConfigError(f"a fake clock needs a lockstep:// port, not {port!r}")
-        link = open_link(port, baud=baud)
+        link = open_link(port, baud=lms.POWER_ON_BAUD if kind in LMS_KINDS else baud)
     return connect_laser(spec, link, connect=connect)
 
 
@@ -87,9 +105,14 @@ def connect_laser(spec: str, link: Link, *, connect: bool = True) -> LaserClient
 
     :raises ConfigError: a bad spec. :raises LaserError: the link does not answer as that scanner.
     """
-    kind, model, express, _, _ = parse_laser_spec(spec if ":" in spec else f"{spec}:link")
-    client: LaserClient = RplidarClient(link, model=model, express=express) if kind == "rplidar" \
-        else HokuyoClient(link, model=model)
+    kind, model, express, _, baud = parse_laser_spec(spec if ":" in spec else f"{spec}:link")
+    client: LaserClient
+    if kind == "rplidar":
+        client = RplidarClient(link, model=model, express=express)
+    elif kind in LMS_KINDS:
+        client = Lms2xxClient(link, baud=baud, resolution_deg=0.5 if model == "half" else 1.0)
+    else:
+        client = HokuyoClient(link, model=model)
     if connect:
         try:
             client.connect()
@@ -102,6 +125,7 @@ def connect_laser(spec: str, link: Link, *, connect: bool = True) -> LaserClient
 def _emulated(kind: str, model: str | None, port: str, baud: int, clock: Clock | None,
               range_source: RangeSource | None) -> Link:
     from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
+    from p3dx_driver.emulator.lms2xx_device import Lms2xxConfig, Lms2xxDevice
     from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice, circular_room
     from p3dx_driver.transport.lockstep import LockstepLink
 
@@ -111,9 +135,12 @@ def _emulated(kind: str, model: str | None, port: str, baud: int, clock: Clock |
         raise ConfigError("a lockstep:// laser needs a FakeClock (or none)")
     fake = clock or FakeClock()
     source = range_source or circular_room(3.0)
-    device: RplidarDevice | HokuyoDevice
+    device: RplidarDevice | HokuyoDevice | Lms2xxDevice
     if kind == "rplidar":
         device = RplidarDevice(source, RplidarConfig(model=model or "A1", baud=baud), now=fake.now())
+    elif kind in LMS_KINDS:
+        device = Lms2xxDevice(source, Lms2xxConfig(model=kind.upper()), now=fake.now())
+        baud = lms.POWER_ON_BAUD
     else:
         device = HokuyoDevice(source, HokuyoConfig(model=model or "URG-04LX", baud=baud), now=fake.now())
     return LockstepLink(device, fake, url=f"{kind}+{LOCKSTEP}", baud=baud)
