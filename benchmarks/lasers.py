@@ -75,6 +75,35 @@ def scip_figure() -> float:
     return _best_of(decode, 50) * 1e3
 
 
+def lms_figure(resolution_deg: float) -> float:
+    """ms to decode one LMS2xx measured-values telegram (CRC, framing, values) into a Scan."""
+    from p3dx_driver.lasers.lms2xx import protocol as lms
+    from p3dx_driver.lasers.lms2xx.client import Lms2xxClient
+
+    bearings, _ = lms.beam_geometry(180, resolution_deg)
+    values = np.random.default_rng(3).integers(100, 30000, len(bearings))
+    wire = lms.encode_reply(lms.REPLY_VALUES, lms.encode_values([int(v) for v in values]))
+    client = Lms2xxClient(_NullLink(), resolution_deg=resolution_deg)
+    client.streaming = True
+
+    def decode() -> None:
+        client._feed(wire, 1.0)
+        client._pending.clear()
+
+    return _best_of(decode, 50) * 1e3
+
+
+class _NullLink:
+    """Enough of a link for a client whose bytes are handed to it directly (the decode figure)."""
+
+    url, baudrate = "bench://", 38400
+
+    def __init__(self) -> None:
+        from p3dx_driver.clock import FakeClock
+
+        self.clock = FakeClock()
+
+
 def _client_assembly_ms(kind: str, **config) -> float:
     """ms per complete scan for a client decoding and assembling a recorded device stream, fed in the
     device's own bursts (10 ms for the RPLIDAR, one message per scan for the Hokuyo)."""
@@ -150,6 +179,8 @@ def main() -> None:
                 "rplidar_client_scan_assembly_ms_per_720_sample_express_scan": round(
                     _client_assembly_ms("rplidar", model="A3", express_samples_per_rev=720, express=True), 4),
                 "hokuyo_client_scan_ms_per_1081_step_scan": round(_client_assembly_ms("hokuyo", model="UTM-30LX"), 4),
+                "lms2xx_decode_ms_per_181_value_scan": round(lms_figure(1.0), 4),
+                "lms2xx_decode_ms_per_361_value_scan": round(lms_figure(0.5), 4),
                 "rplidar_lockstep_scans_per_s_a1_200_samples": round(_lockstep_scans_per_s("rplidar")),
                 "hokuyo_lockstep_scans_per_s_urg04lx_682_steps": round(_lockstep_scans_per_s("hokuyo")),
                 "nproc": os.cpu_count(),

@@ -93,7 +93,7 @@ class _SimulatorTruth:
 @app.command()
 def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m) in the robot's frame at start."),
             port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
-            laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, ..., or sim: MobileSim/AMRISim's laser on the robot link."),
+            laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, lms200:/dev/ttyUSB1, ..., or sim: MobileSim/AMRISim's laser on the robot link."),
             emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
             realtime: bool = typer.Option(False, "--realtime", help="With --emulator: serve robot and scanner on ptys in real time, as a robot would be."),
             laser_noise: float = typer.Option(0.0, "--laser-noise", min=0.0, help="With --emulator: scanner range noise, standard deviation (m)."),

@@ -226,7 +226,7 @@ class Lms2xxDevice:
         return max(0, math.floor((self._t - self._turn0 - self._scan_span()) / span))
 
     def _telegram_bytes(self) -> int:
-        return 4 + 1 + 2 + 2 * len(lms.beam_geometry(*self.variant)[0]) + 1 + 2
+        return lms.telegram_length(2 + 2 * len(lms.beam_geometry(*self.variant)[0]))
 
     def _emission_after(self, t: float) -> float:
         """When the next streamed telegram is wholly on the line: the first scan done at or after ``t``,

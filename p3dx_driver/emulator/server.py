@@ -66,8 +66,15 @@ class _Server:
     def _close(self) -> None:
         raise NotImplementedError
 
-    def _exchange(self, fd: int, host_baud: int | None) -> bool:
-        """One turn of the loop on ``fd``; False when the far end has gone."""
+    def _host_baud(self) -> int | None:
+        """The host's line rate now, or None where there is none (TCP)."""
+        return None
+
+    def _exchange(self, fd: int) -> bool:
+        """One turn of the loop on ``fd``; False when the far end has gone.
+
+        The host's rate is read after the wait, with the bytes: a host that switched rate while the loop
+        waited (an LMS2xx client, 20 ms after the scanner's acknowledgement) is judged at its new rate."""
         with self.lock:
             nxt = self.emulator.next_event_time()
         wait = min(_POLL_S, max(0.0, nxt - self.clock.now()))
@@ -81,6 +88,7 @@ class _Server:
             if not data:
                 return False
         now = self.clock.now()
+        host_baud = self._host_baud()
         line_ok = not self._paused.is_set() and (host_baud is None or host_baud == self.emulator.baud)
         with self.lock:
             if data and line_ok:
@@ -128,7 +136,7 @@ class PtyServer(_Server):
     def serve_forever(self) -> None:
         while not self._stop.is_set():
             # We hold the slave open ourselves, so a host closing it never makes the master fail.
-            if not self._exchange(self._master, self._host_baud()):
+            if not self._exchange(self._master):
                 break
 
     def _close(self) -> None:
@@ -166,7 +174,7 @@ class TcpServer(_Server):
                 break
             self._client = client
             with client:
-                while not self._stop.is_set() and self._exchange(client.fileno(), None):
+                while not self._stop.is_set() and self._exchange(client.fileno()):
                     pass
             self._client = None
             with self.lock:  # a vanished TCP client ends its session, as CLOSE would

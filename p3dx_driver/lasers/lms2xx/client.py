@@ -151,7 +151,7 @@ class Lms2xxClient(LaserClient):
             if len(values.values) != len(self._angles) or values.partial:
                 continue  # a scan of another variant, or a partial scan: not ours
             self._data_seen(now)
-            self._deliver(self._scan(values, now, 4 + 1 + len(t.data) + 1 + 2 + 2))
+            self._deliver(self._scan(values, now, lms.telegram_length(len(t.data))))
 
     def _scan(self, values: lms.MeasuredValues, now: float, n_bytes: int) -> Scan:
         mm = values.distances_mm()

@@ -240,6 +240,11 @@ def encode_values(values: list[int], *, units_mm: bool = True) -> bytes:
     return _U16.pack(word) + struct.pack(f"<{len(values)}H", *values)
 
 
+def telegram_length(n_data: int) -> int:
+    """Bytes of a reply telegram with ``n_data`` data bytes: STX, address, length, code, data, status, CRC."""
+    return 4 + 1 + n_data + 1 + 2
+
+
 def telegram_seconds(n_bytes: int, baud: int) -> float:
     """How long ``n_bytes`` take on the line (start bit, 8 data bits, stop bit)."""
     return n_bytes * 10.0 / baud
@@ -263,7 +268,7 @@ def beam_geometry(angle_deg: int, resolution_deg: float) -> tuple[list[float], l
     for j in range(n):
         bearing = -angle_deg / 2.0 + j * resolution_deg
         turn = j % turns
-        within = (bearing - turn * resolution_deg + angle_deg / 2.0) / 360.0  # share of the turn swept
+        within = (bearing + angle_deg / 2.0) / 360.0  # how far the mirror has turned from the first bearing
         bearings.append(bearing)
         times.append(turn * period + within * period)
     return bearings, times
