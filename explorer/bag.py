@@ -445,8 +445,7 @@ class BagLogger:
         msg = self._make(
             "sensor_msgs/msg/LaserScan", header=self._header(t, frame), angle_min=a0, angle_max=a1,
             angle_increment=inc,
-            # a rotating-mirror scanner turns a full circle per scan_time, so one step takes inc/2pi of it
-            time_increment=abs(inc) / (2.0 * math.pi) * float(scan.scan_time), scan_time=float(scan.scan_time),
+            time_increment=_time_increment(scan, inc), scan_time=float(scan.scan_time),
             range_min=float(scan.range_min), range_max=float(scan.range_max),
             ranges=np.ascontiguousarray(scan.ranges, dtype="<f4"),
             intensities=np.ascontiguousarray(scan.intensities, dtype="<f4"))
@@ -736,6 +735,15 @@ class GroundTruthFeed:
     def _pose(self, sample: Any) -> None:
         x, y, yaw = between(self.start, (sample.x, sample.y, sample.yaw))
         self.logger.ground_truth(replace(sample, x=x, y=y, yaw=yaw))
+
+
+def _time_increment(scan: Scan, inc: float) -> float:
+    """LaserScan's time between beams: from the beams' own times where the driver gives them (an LMS2xx
+    sweeps 180 deg in half a turn), else a scanner turning a full circle per ``scan_time``."""
+    bt = scan.beam_times
+    if bt.size > 1:
+        return float(bt[-1] - bt[0]) / (bt.size - 1)
+    return abs(inc) / (2.0 * math.pi) * float(scan.scan_time)
 
 
 def _is_readable(path: Path) -> bool:

@@ -46,8 +46,8 @@ FIRST_SCAN_TIMEOUT_S = 3.0
 NO_SIM_LASER = "the robot link carries no simulated laser (is this MobileSim/AMRISim?)"
 #: Readings closer than this are discarded: Stage clamps a beam to its range_min, 0 for the LMS200 model.
 SIM_RANGE_MIN_M = 0.02
-#: One scan per SIP cycle: the simulator's 100 ms update.
-SIM_SCAN_TIME_S = 0.1
+#: Stage casts a scan's beams at one instant: no sweep, so the localiser matches it at its stamp.
+SIM_SCAN_TIME_S = 0.0
 
 
 class SimLaserClient(LaserClient):
