@@ -8,10 +8,13 @@ LZ4 chunks) instead. PlotJuggler 4 no longer reads ROS 1, so ``.bag`` is for ROS
 Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> laser``)::
 
     topic                       type                              frame / notes
-    /tf_static                  tf2_msgs/msg/TFMessage            base_link -> laser, once; latched QoS
+    /tf_static                  tf2_msgs/msg/TFMessage            base_link -> laser and -> sonar_<n>, once;
+                                                                  latched QoS
     /tf                         tf2_msgs/msg/TFMessage            odom -> base_link (wheel odometry) and
                                                                   map -> odom (the localiser's correction)
     /scan                       sensor_msgs/msg/LaserScan         laser; no return = +inf, error = NaN
+    /sonar                      sensor_msgs/msg/Range             sonar_<n>, one message per reading; no
+                                                                  echo = +inf (REP-117)
     /odom                       nav_msgs/msg/Odometry             odom -> base_link, pose + twist covariances
     /odometry/filtered          nav_msgs/msg/Odometry             map -> base_link: the fused EKF pose
     /cmd_vel                    geometry_msgs/msg/Twist           the command sent (after the supervisor)
@@ -160,6 +163,7 @@ TOPICS: dict[str, str] = {
     "/tf_static": "tf2_msgs/msg/TFMessage",
     "/tf": "tf2_msgs/msg/TFMessage",
     "/scan": "sensor_msgs/msg/LaserScan",
+    "/sonar": "sensor_msgs/msg/Range",
     "/odom": "nav_msgs/msg/Odometry",
     "/odometry/filtered": "nav_msgs/msg/Odometry",
     "/cmd_vel": "geometry_msgs/msg/Twist",
@@ -424,11 +428,26 @@ class BagLogger:
         return self._make("geometry_msgs/msg/PoseStamped", header=self._header(t_ns, frame), pose=self._pose(x, y, yaw))
 
     # ------------------------------------------------------------------ what the mission logs
-    def static_tf(self, stamp: float, laser_mount: Pose2, *, laser_frame: str = "laser") -> None:
-        """``/tf_static``: base_link -> laser. Call once, first (before any sensor message)."""
+    def static_tf(self, stamp: float, laser_mount: Pose2, *, laser_frame: str = "laser",
+                  sonar_poses: Sequence[Pose2] = ()) -> None:
+        """``/tf_static``: base_link -> laser, and -> ``sonar_<n>`` for each transducer. Call once, first
+        (before any sensor message)."""
         t = self.to_ns(stamp)
-        self._write("/tf_static", t, self._make("tf2_msgs/msg/TFMessage",
-                                                transforms=[self._transform(t, "base_link", laser_frame, laser_mount)]))
+        transforms = [self._transform(t, "base_link", laser_frame, laser_mount)]
+        transforms += [self._transform(t, "base_link", f"sonar_{n}", pose) for n, pose in enumerate(sonar_poses)]
+        self._write("/tf_static", t, self._make("tf2_msgs/msg/TFMessage", transforms=transforms))
+
+    def sonar(self, stamp: float, readings: Sequence[Any]) -> None:
+        """``/sonar``: one ``sensor_msgs/Range`` per reading (a :class:`~p3dx_driver.sonar.SonarReading`), in
+        its transducer's frame; a reading with no echo is +inf, as REP-117 asks."""
+        from p3dx_driver.sonar import SONAR_CONE_RAD, SONAR_MAX_RANGE_M, SONAR_MIN_RANGE_M
+
+        t = self.to_ns(stamp)
+        for r in readings:
+            self._write("/sonar", t, self._make("sensor_msgs/msg/Range", header=self._header(t, f"sonar_{r.number}"),
+                                                radiation_type=0, field_of_view=SONAR_CONE_RAD,
+                                                min_range=SONAR_MIN_RANGE_M, max_range=SONAR_MAX_RANGE_M,
+                                                range=float(r.range_m)))
 
     def scan(self, scan: Scan, *, frame: str = "laser") -> None:
         """``/scan``: one sweep. Angles are taken as evenly spaced from the first to the last beam."""

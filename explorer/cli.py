@@ -230,6 +230,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
 
     def on_cycle(c: CycleInfo) -> None:
         logger.sip(c.state)
+        if c.state.sonar:
+            logger.sonar(c.stamp, c.state.sonar)
         if c.new_scan and c.scan is not None:
             logger.scan(c.scan)
         loc = mission.localiser
@@ -262,7 +264,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
     mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle)
     previous = signal.signal(signal.SIGINT, lambda *_: mission.request_stop())
     try:
-        logger.static_tf(robot.clock.now(), mission.mount)
+        assert robot.params is not None
+        logger.static_tf(robot.clock.now(), mission.mount, sonar_poses=robot.params.sonar_poses)
         logger.goal(robot.clock.now(), goal)
         result = mission.run()
         if robot.connected and not robot.lost:  # else there is no one to tell: the watchdog has stopped it

@@ -46,6 +46,15 @@ class RobotParams:
     laser_th_rad: float = 0.0
     #: Baud rate ARIA switches to after CONFIG (SwitchToBaudRate); 0 disables the switch.
     switch_to_baud: int = 38400
+    #: mm per SIP sonar range unit (RangeConvFactor; 1.0 on the P3-DX).
+    range_conv: float = 1.0
+    #: The sonar transducers (SonarUnit x mm, y mm, heading deg), in transducer-number order.
+    sonar_units: tuple[tuple[int, int, int], ...] = ()
+
+    @property
+    def sonar_poses(self) -> tuple[tuple[float, float, float], ...]:
+        """Each transducer's pose on the robot (x m, y m, heading rad)."""
+        return tuple((x / 1000.0, y / 1000.0, math.radians(th)) for x, y, th in self.sonar_units)
 
     @property
     def footprint(self) -> Footprint:
@@ -61,10 +70,19 @@ class RobotParams:
         return 2.0 / self.diff_conv / 1000.0
 
 
+#: The P3-DX's 16 sonar transducers (SonarUnit: x mm, y mm, heading deg; +x ahead, +y left), identical in
+#: ARIA's ``params/p3dx-sh.p`` and ``p3dx.p``: the front ring 0-7 from left to right, the rear 8-15 from
+#: right to left.
+P3DX_SONAR_UNITS: tuple[tuple[int, int, int], ...] = (
+    (69, 136, 90), (114, 119, 50), (148, 78, 30), (166, 27, 10), (166, -27, -10), (148, -78, -30),
+    (114, -119, -50), (69, -136, -90), (-157, -136, -90), (-203, -119, -130), (-237, -78, -150),
+    (-255, -27, -170), (-255, 27, 170), (-237, 78, 150), (-203, 119, 130), (-157, 136, 90))
+
+
 #: Parameters of every subclass we support, keyed by the lower-cased SYNC2 subclass string.
 KNOWN_ROBOTS: dict[str, RobotParams] = {
-    "p3dx-sh": RobotParams("p3dx-sh"),
-    "p3dx": RobotParams("p3dx", dist_conv=0.485, laser_x_m=0.018),
+    "p3dx-sh": RobotParams("p3dx-sh", sonar_units=P3DX_SONAR_UNITS),
+    "p3dx": RobotParams("p3dx", dist_conv=0.485, laser_x_m=0.018, sonar_units=P3DX_SONAR_UNITS),
 }
 
 

@@ -42,6 +42,7 @@ from p3dx_driver.protocol.sip import (
 )
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.truth import TruthSample
+from p3dx_driver.sonar import SonarReading, sonar_readings
 from p3dx_driver.transport.link import Link, open_link
 
 log = logging.getLogger(__name__)
@@ -93,6 +94,8 @@ class RobotState:
     sip: StandardSip
     #: Yaw rate from the gyro (rad/s, bias-corrected) over this SIP cycle, or None without a gyro.
     gyro_rad_s: float | None = None
+    #: The sonar readings this SIP carried, in SI units with their transducers' poses.
+    sonar: tuple[SonarReading, ...] = ()
 
     @property
     def stalled(self) -> bool:
@@ -464,6 +467,7 @@ class P3dxRobot:
             left_wheel_m_s=left, right_wheel_m_s=right, battery_v=sip.battery_v, motors_enabled=sip.motors_enabled,
             estop=sip.estop_pressed, left_stall=sip.left_stall, right_stall=sip.right_stall,
             front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip, gyro_rad_s=gyro,
+            sonar=sonar_readings(sip.sonar, p) if sip.sonar else (),
         )
         if len(self._pending) == self._pending.maxlen:
             self.sips_dropped += 1

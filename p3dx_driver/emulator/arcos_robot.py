@@ -31,6 +31,7 @@ from p3dx_driver.protocol.sip import (
     GYRO_DEG_S_PER_COUNT,
     GYRO_STILL_COUNT,
     EncoderPacket,
+    MAX_SONAR_PER_SIP,
     GyroPacket,
     RobotIdentity,
     StandardSip,
@@ -41,6 +42,7 @@ from p3dx_driver.protocol.sip import (
 )
 from p3dx_driver.sim.kinematics import MotionLimits, integrate_pose, ramp, wrap_angle
 from p3dx_driver.sim.truth import TruthSample
+from p3dx_driver.sonar import NO_ECHO_MM
 from p3dx_driver.errors import ProtocolError
 
 #: Seconds of silence at a new baud rate after which both sides fall back (ARIA change log: ~0.5 s).
@@ -68,6 +70,13 @@ RESET_PACKET_TYPE = 0xFF
 #: Physics-step ends kept for :meth:`ArcosEmulator.pose_track`: at 10 ms per step while the velocity
 #: ramps (longer when steady), over 2.5 s of history, far more than a scanner's batch of beams spans.
 POSE_TRACK_LEN = 256
+
+#: The sonar's truth: ranges (m, +inf for no echo) of transducers (numbers) fired at times (s).
+SonarSource = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: Transducers per array (front 0-7, rear 8-15); one of each array fires every SonarCycle, the 40 ms
+#: CONFIG reports (its default).
+SONAR_PER_ARRAY = 8
+SONAR_CYCLE_S = 0.040
 
 #: The simulated laser's truth: ranges (m, +inf for no return) of beams at angles (rad, laser frame), now.
 SimLaserSource = Callable[[float, np.ndarray], np.ndarray]
@@ -214,6 +223,11 @@ class ArcosEmulator:
         #: What the simulator's laser sees (set by the :class:`~p3dx_driver.emulator.site.Site` that places
         #: the robot in a world); None: a robot with no simulated laser, which ignores SIM_LRF_ENABLE.
         self.sim_laser: SimLaserSource | None = None
+        #: The sonar ring's truth: ranges (m, +inf for no echo) for transducers fired at given times (set
+        #: by the Site); None: the SIPs carry no sonar readings.
+        self.sonar: SonarSource | None = None
+        #: Sonar readings sent, for the emulator's figures.
+        self.sonar_readings_sent = 0
         self._restore_defaults()
 
     # ------------------------------------------------------------------ defaults and status
@@ -235,6 +249,7 @@ class ArcosEmulator:
         self._lrf_resolution = 1.0
         self._simstat_mode = sim.SIMSTAT_STOP
         self._moved_by_set_pose = False
+        self._sonar_fired_until = self._t  # firings up to here are done
 
     @property
     def now(self) -> float:
@@ -344,6 +359,7 @@ class ArcosEmulator:
         """Move the emulator's time base to ``t`` without simulating the gap (a server adopting a real clock)."""
         shift = t - self._t
         self._t = t
+        self._sonar_fired_until += shift
         self._track = deque([(k[0] + shift, *k[1:]) for k in self._track], maxlen=POSE_TRACK_LEN)
         self._last_rx += shift
         if self._next_sip is not None:
@@ -633,11 +649,12 @@ class ArcosEmulator:
         flags |= FLAG_ESTOP if self.estop_pressed else 0
         stall = (0x0101 | self._bumpers) if self.stalled else 0
         moving = abs(self.motion.v) > 1e-4 or abs(self.motion.w) > 1e-4
+        sonar = self._sonar_firings()
         sip = StandardSip(
             x_raw=_wrap16(round(o.x * 1000.0 / p.dist_conv)), y_raw=_wrap16(round(o.y * 1000.0 / p.dist_conv)),
             th_raw=round(o.th / p.angle_conv), left_vel_mm_s=round(o.left_speed * 1000.0),
             right_vel_mm_s=round(o.right_speed * 1000.0), battery_dv=round(self.battery_v * 10),
-            stall_bumpers=stall, control=0, flags=flags, compass=0, sonar=(),
+            stall_bumpers=stall, control=0, flags=flags, compass=0, sonar=sonar,
             grip_state=0, anport=0, analog=0, digin=0xFF, digout=0, battery_x10=round(self.battery_v * 10),
             charge_state=0, rotvel_x10=round(math.degrees((o.right_speed - o.left_speed) / p.track_m) * 10),
             fault_flags=0, moving=moving,
@@ -656,6 +673,32 @@ class ArcosEmulator:
             if self._encoder_mode == 1:
                 self._encoder_mode = 0
 
+
+    def _sonar_firings(self) -> tuple[tuple[int, int], ...]:
+        """The readings fired since the last SIP, in firing order, as (number, mm) pairs.
+
+        ARCOS fires the front array (0-7) and the rear array (8-15) at once, one transducer of each
+        every SonarCycle (40 ms), each array in number order; a SIP carries the readings that came in
+        since the one before (so about 5 per 100 ms cycle, each transducer every 320 ms)."""
+        cycle = SONAR_CYCLE_S
+        if not self.sonar_on or self.sonar is None or cycle <= 0:
+            self._sonar_fired_until = self._t
+            return ()
+        last = math.floor(self._t / cycle + 1e-9)
+        # after a long gap (the first SIP, a stalled host) at most one firing of each transducer
+        first = max(math.floor(self._sonar_fired_until / cycle + 1e-9) + 1, last - SONAR_PER_ARRAY + 1)
+        self._sonar_fired_until = self._t
+        if last < first:
+            return ()
+        ticks = np.arange(first, last + 1)
+        slot = ticks % SONAR_PER_ARRAY
+        numbers = np.stack([slot, slot + SONAR_PER_ARRAY], axis=1).ravel()
+        times = np.repeat(ticks * cycle, 2)
+        ranges = self.sonar(times, numbers)
+        mm = np.where(np.isfinite(ranges), np.minimum(np.round(ranges * 1000.0), NO_ECHO_MM), NO_ECHO_MM).astype(int)
+        pairs = tuple((int(n), int(r)) for n, r in zip(numbers, mm))[-MAX_SONAR_PER_SIP:]
+        self.sonar_readings_sent += len(pairs)
+        return pairs
 
     def _gyro_packet(self) -> GyroPacket:
         g = self.config.gyro

@@ -25,6 +25,7 @@ from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
 from p3dx_driver.protocol.sim import NO_RETURN_MM
+from p3dx_driver.sonar import SONAR_CONE_RAD, SONAR_MAX_RANGE_M, SONAR_MIN_RANGE_M
 from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
 from p3dx_driver.sim.raycast import compile_kernels
@@ -34,6 +35,12 @@ from p3dx_driver.sim.world import World
 #: A walker waits while the robot's disc is within this gap (m) in front of it, and within its path's
 #: width, as people make way for a robot instead of walking into it.
 WALKER_YIELD_GAP_M = 0.4
+
+#: The sonar beam model: rays cast over each transducer's cone, and the largest angle from a surface's
+#: normal at which a ray still echoes back (so a wall within about 25 deg of square-on to the transducer
+#: is heard, one met at a shallower angle is not: its echo goes off elsewhere).
+SONAR_RAYS = 7
+SONAR_MAX_INCIDENCE_RAD = math.radians(10.0)
 
 #: Slack (m) on the free-move shortcut, far above float rounding, so it never clears a move the sweep
 #: would call a touch.
@@ -54,6 +61,7 @@ class Site:
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
         # The simulator's laser on the robot link (SIM_LRF_*), an LMS200 as AMRISim models it: range 32.767 m.
         self.robot.sim_laser = self.laser_source(NO_RETURN_MM / 1000.0)
+        self.robot.sonar = self.sonar_ranges
         #: The body the world is tested against.
         self.footprint = self.robot.params.footprint
         self._cover = tuple((x, y, r, math.hypot(x, y)) for x, y, r in self.footprint.covering_discs)
@@ -164,6 +172,24 @@ class Site:
             return out.astype(np.float64).reshape(angles.shape)
 
         return ranges
+
+    def sonar_ranges(self, times: np.ndarray, numbers: np.ndarray) -> np.ndarray:
+        """What the robot's transducers ``numbers`` hear, each fired at its own time (m, +inf: no echo).
+
+        Each transducer sits where the robot's parameters put it, at the true pose of its firing
+        (interpolated between physics steps); the beam model is :meth:`World.sonar_ranges` with
+        :data:`SONAR_RAYS` rays over the cone."""
+        times = np.asarray(times, dtype=np.float64).ravel()
+        if times.size == 0:
+            return np.zeros(0)
+        robot_poses = interpolate_poses(times, *self.robot.pose_track(float(times.min())))
+        units = np.asarray(self.robot.params.sonar_poses, dtype=np.float64)[np.asarray(numbers, dtype=np.int64)]
+        c, s_ = np.cos(robot_poses[:, 2]), np.sin(robot_poses[:, 2])
+        poses = np.stack([robot_poses[:, 0] + c * units[:, 0] - s_ * units[:, 1],
+                          robot_poses[:, 1] + s_ * units[:, 0] + c * units[:, 1], robot_poses[:, 2] + units[:, 2]], axis=1)
+        offsets = np.linspace(-0.5 * SONAR_CONE_RAD, 0.5 * SONAR_CONE_RAD, SONAR_RAYS)
+        r = self.world_at(self.robot.now).sonar_ranges(poses, offsets, SONAR_MAX_RANGE_M, SONAR_MAX_INCIDENCE_RAD)
+        return np.where(np.isfinite(r), np.maximum(r, SONAR_MIN_RANGE_M), np.inf)
 
     def laser_ranges(self, t: float, angles: np.ndarray, max_range: float) -> np.ndarray:
         """True ranges (m, +inf for no return within ``max_range``) for beams at ``angles`` in the laser frame,

@@ -12,7 +12,7 @@ caster; every map this stack builds or ships has an obstacle frame, so a robot n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -94,17 +94,38 @@ class World:
     :ivar field: the ray caster's precomputed field for ``static_map``.
     :ivar people: moving obstacles.
     :ivar time: world time (s) of this snapshot.
+    :ivar laser_field: what the laser casts against where it differs from ``field``: the map without the
+        obstacles a laser does not see (glass it passes through, clutter below its scan plane), which the
+        body still hits and the sonar still hears. None: the laser sees every obstacle.
     """
 
     static_map: OccupancyMap
     field: RayField
     people: tuple[Person, ...] = ()
     time: float = 0.0
+    laser_field: RayField | None = None
+    #: What is worked out once per map and shared by every snapshot of it (:meth:`step` and
+    #: ``replace`` hand the same dict on): the surface normals.
+    shared: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_map(cls, occupancy_map: OccupancyMap, people: tuple[Person, ...] = ()) -> World:
-        """Wrap a loaded or generated map; builds the distance field once."""
-        return cls(occupancy_map, RayField.from_map(occupancy_map), tuple(people), 0.0)
+    def from_map(cls, occupancy_map: OccupancyMap, people: tuple[Person, ...] = (),
+                 laser_invisible: np.ndarray | None = None) -> World:
+        """Wrap a loaded or generated map; builds the distance fields once.
+
+        :param laser_invisible: bool mask of the map's occupied cells the laser does not see (glass, low
+            clutter); they stay obstacles for collisions and the sonar.
+        """
+        laser_field = None
+        if laser_invisible is not None and bool(np.any(laser_invisible)):
+            grid = np.where(np.asarray(laser_invisible, dtype=bool), FREE, occupancy_map.occupancy).astype(np.int8)
+            laser_field = RayField.from_map(replace(occupancy_map, occupancy=grid))
+        return cls(occupancy_map, RayField.from_map(occupancy_map), tuple(people), 0.0, laser_field)
+
+    @property
+    def laser_view(self) -> RayField:
+        """The field the laser casts against."""
+        return self.field if self.laser_field is None else self.laser_field
 
     def step(self, dt: float) -> World:
         """The same world ``dt`` seconds later (only the people move)."""
@@ -142,7 +163,7 @@ class World:
         single = pose.ndim == 1
         pose = pose.reshape(-1, 3)
         theta = pose[:, 2:3] + np.asarray(beam_angles, dtype=np.float64)[None, :]
-        out = cast(self.field, pose[:, :2], theta, max_range, miss=miss)
+        out = cast(self.laser_view, pose[:, :2], theta, max_range, miss=miss)
         if dynamic and self.people:
             t_disc = _ray_disc_hits(pose[:, :2], theta, self.people_xy, self.people_radius)
             closer = (t_disc <= max_range) & ((t_disc < out) | (out == np.float32(miss)))
@@ -165,7 +186,7 @@ class World:
         """
         origins = np.asarray(origins_xy, dtype=np.float64).reshape(-1, 2)
         th = np.asarray(theta, dtype=np.float64).reshape(-1, 1)
-        out = cast(self.field, origins, th, max_range, miss=miss)
+        out = cast(self.laser_view, origins, th, max_range, miss=miss)
         if self.people:
             at = self.time + (np.zeros(len(origins)) if dt is None else np.asarray(dt, dtype=np.float64).ravel())
             centres = np.stack([p.position(at) for p in self.people], axis=1)  # (N, K, 2)
@@ -173,6 +194,55 @@ class World:
             closer = (t_disc <= max_range) & ((t_disc < out) | (out == np.float32(miss)))
             out = np.where(closer, t_disc.astype(np.float32), out)
         return out[:, 0]
+
+    @property
+    def surface_normals(self) -> np.ndarray:
+        """(H, W, 2) unit normals of the map's obstacle surfaces, pointing out into free space (0 where the
+        occupancy is flat: inside walls, in open space, and at sharp corners where the smoothed gradient
+        cancels). What a sonar's specular echo depends on. Computed once per map, shared by snapshots."""
+        if "normals" in self.shared:
+            return self.shared["normals"]
+        from scipy.ndimage import uniform_filter
+
+        occ = uniform_filter(self.static_map.occupied_mask.astype(np.float64), size=3, mode="nearest")
+        gy, gx = np.gradient(occ)
+        norm = np.hypot(gx, gy)
+        ok = norm > 0.05
+        out = np.zeros(occ.shape + (2,))
+        out[ok, 0], out[ok, 1] = -gx[ok] / norm[ok], -gy[ok] / norm[ok]
+        self.shared["normals"] = out
+        return out
+
+    def sonar_ranges(self, poses: np.ndarray, ray_offsets: np.ndarray, max_range: float,
+                     max_incidence_rad: float) -> np.ndarray:
+        """What sonar transducers at ``poses`` (K, 3) hear: the nearest echo (m) among rays spread over the
+        cone (``ray_offsets``, rad from the axis), or +inf when none comes back.
+
+        The sonar hears every obstacle, glass and low clutter included (``field``, not the laser's). A
+        ray echoes off a wall only when it meets the surface within ``max_incidence_rad`` of its normal
+        (the echo of a smooth surface met at a shallow angle goes off elsewhere); corners, where the
+        normal is undefined, and people always echo.
+        """
+        pose = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        theta = pose[:, 2:3] + np.asarray(ray_offsets, dtype=np.float64)[None, :]
+        r = cast(self.field, pose[:, :2], theta, max_range, miss=np.inf).astype(np.float64)
+        hit = np.isfinite(r)
+        dx, dy = np.cos(theta), np.sin(theta)
+        grid = self.static_map
+        inside = np.where(hit, r, 0.0) + 0.5 * grid.resolution  # just into the obstacle the ray met
+        px = pose[:, 0:1] + dx * inside
+        py = pose[:, 1:2] + dy * inside
+        ix = np.clip(np.floor((px - grid.origin[0]) / grid.resolution).astype(np.int64), 0, grid.occupancy.shape[1] - 1)
+        iy = np.clip(np.floor((py - grid.origin[1]) / grid.resolution).astype(np.int64), 0, grid.occupancy.shape[0] - 1)
+        n = self.surface_normals[iy, ix]
+        facing = -(dx * n[..., 0] + dy * n[..., 1])  # cos of the incidence; 0 where no normal
+        flat = (n[..., 0] == 0) & (n[..., 1] == 0)
+        echo = hit & (flat | (facing >= math.cos(max_incidence_rad)))
+        out = np.where(echo, r, np.inf)
+        if self.people:
+            t_disc = _ray_disc_hits(pose[:, :2], theta, self.people_xy, self.people_radius).astype(np.float64)
+            out = np.where((t_disc <= max_range) & (t_disc < out), t_disc, out)
+        return out.min(axis=1)
 
     def collides(self, xy: np.ndarray, radius: float, *, dynamic: bool = True) -> np.ndarray:
         """Bool (...,): does a disc of ``radius`` (m) centred at ``xy`` (..., 2) touch a wall or a person.

@@ -22,6 +22,7 @@ from explorer.bag_cli import main as recover_main
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.safety import SafetyEvent
 from p3dx_driver.emulator.arcos_robot import CollisionEvent, TruthSample
+from p3dx_driver.sonar import SonarReading
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.ekf import PoseEstimate
 from p3dx_driver.protocol.sip import StandardSip
@@ -84,6 +85,7 @@ def write_all_topics(path: Path, fmt: str = "mcap", distro: str = "humble") -> B
             t = 0.1 * i
             wall.t = t
             bag.sip(_state(t, i))
+            bag.sonar(t, (SonarReading(i % 16, math.inf if i % 4 == 0 else 0.5 + 0.01 * i, 0.069, 0.136, math.pi / 2),))
             bag.scan(Scan(t - 0.02, ANGLES, _ranges(i), 0.02, 30.0))
             odom = (0.1 * i, 0.0, 0.01 * i)
             bag.odometry(t, odom, velocity=(0.3, 0.1), pose_covariance=_cov(0.01), twist_covariance=_cov(0.02))
@@ -134,6 +136,12 @@ def _check_messages(msgs: dict[str, list[tuple[int, object]]]) -> None:
     assert (tr.header.frame_id, tr.child_frame_id) == ("base_link", "laser")
     assert tr.transform.translation.x == pytest.approx(MOUNT[0])
     assert 2 * math.atan2(tr.transform.rotation.z, tr.transform.rotation.w) == pytest.approx(MOUNT[2])
+
+    assert len(msgs["/sonar"]) == CYCLES
+    _, echo = msgs["/sonar"][7]
+    _, silence = msgs["/sonar"][8]
+    assert echo.header.frame_id == "sonar_7" and echo.range == pytest.approx(0.57)  # type: ignore[attr-defined]
+    assert math.isinf(silence.range) and silence.max_range == pytest.approx(5.0)  # type: ignore[attr-defined]
 
     t, scan = msgs["/scan"][7]
     assert scan.header.frame_id == "laser" and _stamp(scan) == _ns(0.7 - 0.02) == t  # type: ignore[attr-defined]
