@@ -101,6 +101,13 @@ cycle for a 720-beam scan in a corridor (0.75 ms when a blocked turn is replaced
 Only what the scanner sees is avoided: a 180 or 270 deg laser gives no returns behind the robot, so a turn
 or a reverse is judged there on nothing (the bumpers and stall detection of rule 2 are the last line).
 
+**Sonar** (last, as a second and independent source): the ring hears glass the laser passes through and
+clutter below the scan plane. Each transducer's latest echo (kept ``sonar_max_age_s``, moved by the
+odometry since) is spread over its 30 deg cone; the arcs near which the laser has no return within
+``sonar_laser_gap_m`` are obstacles the laser misses, and the braking envelope is applied once more to the
+command against them; an override this adds is the rule ``sonar``. An echo the laser explains is left to
+the laser: a door jamb heard across a cone 0.26 m wide at 1 m would otherwise close a 0.7 m door.
+
 Departure from GDAE, measured: GDAE judges the *raw* minimum range over +-64 deg, and forces a straight
 squeeze at 0.3 m/s when both sides are within 0.62 m. On a 0.5 m-radius disc path that fires on every door
 jamb the robot clears by 0.3 m: in simple_rooms (1.2 m doors) the raw rule overrode the policy in 1421 of
@@ -127,6 +134,7 @@ from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.params import KNOWN_ROBOTS
 from p3dx_driver.robot import RobotState
 from p3dx_driver.sim.footprint import Footprint
+from p3dx_driver.sonar import SONAR_CONE_RAD
 
 Pose2 = tuple[float, float, float]
 
@@ -181,6 +189,12 @@ class SafetyParams:
     steer_tolerance_m_s: float = 0.05  # the robot's speed may exceed an arc's braking cap by this before steering
     v_max: float = 0.5
     w_max: float = 1.0
+    # The sonar, a second source for what the laser does not see (module notes): an echo stays in play
+    # this long (a transducer fires every 320 ms), and counts only where no laser return lies within
+    # ``sonar_laser_gap_m`` of its arc (there the laser has it already, and a door jamb heard across a
+    # 30 deg cone would close the door); 0 switches the sonar off
+    sonar_max_age_s: float = 0.5
+    sonar_laser_gap_m: float = 0.15
     accel_m_s2: float = 0.3  # the firmware's default ramp
     rot_accel_rad_s2: float = 2.0  # also the rotational braking a turn in place is swept with
 
@@ -211,6 +225,54 @@ class SafetyEvent:
 #: How much free turn (rad) in the asked direction :meth:`SafetySupervisor._make_room` aims for: a
 #: third of a turn gets the robot going; if it needs more, the next stall frees the rest.
 _ROOM_TO_TURN_RAD = 2.0 * math.pi / 3.0
+#: The rule of a cycle where the sonar heard, in the path, what the laser did not see (glass, low clutter).
+SONAR = "sonar"
+
+#: Points spread over a sonar echo's arc (its 30 deg cone at the echo's range).
+SONAR_ARC_POINTS = 7
+
+
+class SonarEchoes:
+    """The latest echo of each transducer, kept with the odometric pose it was heard at, so that the
+    robot's motion since is allowed for (a transducer is heard again only every 320 ms)."""
+
+    def __init__(self, max_age_s: float) -> None:
+        self.max_age_s = max_age_s
+        #: number -> (t, odometric x, y, yaw at the echo, transducer x, y, heading, range)
+        self._latest: dict[int, tuple[float, float, float, float, float, float, float, float]] = {}
+
+    def add(self, state: RobotState) -> None:
+        """The SIP's readings: an echo replaces the transducer's last one, no echo clears it."""
+        for r in state.sonar:
+            if math.isfinite(r.range_m):
+                self._latest[r.number] = (state.stamp, state.x, state.y, state.yaw, r.x_m, r.y_m, r.heading_rad,
+                                          r.range_m)
+            else:
+                self._latest.pop(r.number, None)
+
+    def unseen_points(self, state: RobotState, laser_points: np.ndarray, gap: float) -> np.ndarray:
+        """(N, 2) robot-frame points on the arcs of the fresh echoes that no laser return lies near."""
+        fresh = [e for e in self._latest.values() if state.stamp - e[0] <= self.max_age_s]
+        if not fresh:
+            return np.zeros((0, 2))
+        e = np.array(fresh)  # t, x, y, yaw (odometry at the echo), sx, sy, sth (transducer), range
+        spread = np.linspace(-0.5 * SONAR_CONE_RAD, 0.5 * SONAR_CONE_RAD, SONAR_ARC_POINTS)
+        bearing = e[:, 6:7] + spread[None, :]
+        arc_x = e[:, 4:5] + e[:, 7:8] * np.cos(bearing)  # in the robot frame of the echo
+        arc_y = e[:, 5:6] + e[:, 7:8] * np.sin(bearing)
+        c0, s0 = np.cos(e[:, 3:4]), np.sin(e[:, 3:4])  # to odometry, then into the robot frame now
+        ox, oy = e[:, 1:2] + c0 * arc_x - s0 * arc_y, e[:, 2:3] + s0 * arc_x + c0 * arc_y
+        c, s_ = math.cos(state.yaw), math.sin(state.yaw)
+        dx, dy = ox - state.x, oy - state.y
+        pts = np.stack([c * dx + s_ * dy, -s_ * dx + c * dy], axis=-1)  # (E, K, 2)
+        if len(laser_points):
+            near = np.abs(pts.reshape(-1, 1, 2).view(np.complex128)[:, 0, :]
+                          - np.ascontiguousarray(laser_points, dtype=np.float64).view(np.complex128).ravel()[None, :])
+            seen = (near.min(axis=1) <= gap).reshape(pts.shape[:2]).any(axis=1)
+            pts = pts[~seen]
+        return pts.reshape(-1, 2)
+
+
 #: The rule of a cycle where the robot rolls too fast to stop on any arc at the SETA ramp: the command is
 #: (0, 0) and the mission sends it as ESTOP, the firmware's stop at its maximum deceleration.
 HARD_STOP = "hard_stop"
@@ -502,6 +564,7 @@ class SafetySupervisor:
         self._last_t: float | None = None
         self._hard_stop = False  # this cycle: no arc is stoppable at the SETA ramp (see filter)
         self.events: list[SafetyEvent] = []
+        self.sonar = SonarEchoes(params.sonar_max_age_s)
 
     @property
     def mover_reach_m(self) -> float:
@@ -557,6 +620,13 @@ class SafetySupervisor:
             guarded, rule = alt, "turn_blocked"
         if self._hard_stop:
             guarded, rule = (0.0, 0.0), HARD_STOP
+        elif p.sonar_max_age_s > 0:
+            self.sonar.add(state)
+            heard = self.sonar.unseen_points(state, points, p.sonar_laser_gap_m)
+            if len(heard):
+                by_sonar = self._envelope(guarded, state, _Sweep(heard, p.footprint, p.clearance_m, p.arc_horizon_m))
+                if by_sonar != guarded:
+                    guarded, rule = by_sonar, SONAR
         self._count_held(t, action, guarded, pose)
         self._last, self._last_t = guarded, t
         event = SafetyEvent(t, rule, (float(action[0]), float(action[1])), guarded) if rule else None
