@@ -29,6 +29,7 @@ from p3dx_driver.clock import FakeClock
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.lasers.open_laser import open_laser, parse_laser_spec
 from p3dx_driver.lasers.sim_laser import SimLaserClient
+from p3dx_driver.protocol.sim import SIM_LASER_MOUNT
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot
 
@@ -140,7 +141,8 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             if goal is None:
                 raise ConfigError("--goal X Y is required on a real robot")
             assert port is not None and laser is not None
-            site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax)
+            site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax,
+                                                  laser_override=SIM_LASER_MOUNT if laser == SIM_LASER else None)
         try:
             with robot:  # from here on, every way out stops the robot, disables the motors and closes
                 if not emulator:
@@ -189,7 +191,7 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
         for server in servers:
             server.start()
         try:
-            robot = P3dxRobot.connect(servers[0].port)
+            robot = P3dxRobot.connect(servers[0].port, laser_override=SIM_LASER_MOUNT if on_robot_link else None)
             scanner = SimLaserClient(robot) if on_robot_link else open_laser(f"{kind}:{servers[1].port}")
         except BaseException:
             for server in servers:
@@ -197,7 +199,7 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
             raise
         return robot, scanner, site, goal, servers
     clock = FakeClock()
-    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot = P3dxRobot(LockstepLink(site.robot, clock), laser_override=SIM_LASER_MOUNT if on_robot_link else None)
     robot.handshake()
     scanner = SimLaserClient(robot) if on_robot_link else lockstep_scanner(kind, site, clock, noise, dropout)
     return robot, scanner, site, goal, []

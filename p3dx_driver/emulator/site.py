@@ -24,7 +24,7 @@ from p3dx_driver.emulator.arcos_robot import ArcosEmulator, Contact, EmulatorCon
 from p3dx_driver.emulator.rplidar_device import RangeSource
 from p3dx_driver.errors import ConfigError
 from p3dx_driver.params import RobotParams
-from p3dx_driver.protocol.sim import NO_RETURN_MM
+from p3dx_driver.protocol.sim import NO_RETURN_MM, SIM_LASER_MOUNT
 from p3dx_driver.sonar import SONAR_CONE_RAD, SONAR_MAX_RANGE_M, SONAR_MIN_RANGE_M
 from p3dx_driver.odometry.frames import interpolate_poses
 from p3dx_driver.sim.kinematics import wrap_angle
@@ -60,7 +60,7 @@ class Site:
         self._walkers_t = now
         self.robot = ArcosEmulator(config, collision=self._free_fraction, now=now)
         # The simulator's laser on the robot link (SIM_LRF_*), an LMS200 as AMRISim models it: range 32.767 m.
-        self.robot.sim_laser = self.laser_source(NO_RETURN_MM / 1000.0)
+        self.robot.sim_laser = self.laser_source(NO_RETURN_MM / 1000.0, mount=SIM_LASER_MOUNT)
         self.robot.sonar = self.sonar_ranges
         #: The body the world is tested against.
         self.footprint = self.robot.params.footprint
@@ -150,12 +150,16 @@ class Site:
                 return False
         return True
 
-    def laser_source(self, max_range: float) -> RangeSource:
-        """A range source for an emulated scanner of range ``max_range`` mounted on this robot.
+    def laser_source(self, max_range: float, mount: tuple[float, float, float] | None = None) -> RangeSource:
+        """A range source for an emulated scanner of range ``max_range`` mounted on this robot (where its
+        parameters put the laser, or at ``mount``: x m, y m, yaw rad).
 
         It takes every beam's own measurement time (or one time for all) and sees each beam from the laser
         pose at that time, interpolated between the robot's physics steps.
         """
+
+        params = self.robot.params if mount is None else replace(self.robot.params, laser_x_m=mount[0],
+                                                                        laser_y_m=mount[1], laser_th_rad=mount[2])
 
         def ranges(t: float | np.ndarray, angles: np.ndarray) -> np.ndarray:
             angles = np.asarray(angles, dtype=np.float64)
@@ -165,8 +169,7 @@ class Site:
             if self.robot.now < times.max():
                 self.robot.advance(float(times.max()))
             now = self.robot.now
-            poses = laser_poses(interpolate_poses(times, *self.robot.pose_track(float(times.min()))),
-                                self.robot.params)
+            poses = laser_poses(interpolate_poses(times, *self.robot.pose_track(float(times.min()))), params)
             out = self.world_at(now).beam_ranges(poses[:, :2], poses[:, 2] + angles.ravel(), max_range,
                                                  dt=times - now)
             return out.astype(np.float64).reshape(angles.shape)

@@ -57,6 +57,10 @@ SIM_LASER_EXTENDED_PACKET = 0x61
 SIMSTAT_PACKET = 0x62
 SIM_LASER_PACKETS = frozenset({SIM_LASER_PACKET, SIM_LASER_EXTENDED_PACKET})
 
+#: Where the simulated LMS200 sits on the robot (x m, y m, yaw rad): AMRISim's ``p3dx`` and ``p3dx-sh``
+#: models mount their ``sicklms200`` at pose [0 0 0], the turning centre (``PioneerRobotModels.world.inc``),
+#: not at the 18 / 21 mm ahead that ARIA's parameter files give a real robot's laser.
+SIM_LASER_MOUNT = (0.0, 0.0, 0.0)
 #: Readings per laser packet (AMRISim ``MaxReadingsPerPacket``).
 MAX_READINGS_PER_PACKET = 32
 #: Range a simulated LMS200 reports for "no return": its range_max, 32.767 m, in mm (Stage writes

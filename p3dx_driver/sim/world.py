@@ -229,9 +229,11 @@ class World:
         hit = np.isfinite(r)
         dx, dy = np.cos(theta), np.sin(theta)
         grid = self.static_map
-        inside = np.where(hit, r, 0.0) + 0.5 * grid.resolution  # just into the obstacle the ray met
-        px = pose[:, 0:1] + dx * inside
-        py = pose[:, 1:2] + dy * inside
+        # the normal is read just in front of the surface: inside a thin wall the smoothed occupancy peaks
+        # and its gradient vanishes
+        before = np.maximum(np.where(hit, r, 0.0) - 0.5 * grid.resolution, 0.0)
+        px = pose[:, 0:1] + dx * before
+        py = pose[:, 1:2] + dy * before
         ix = np.clip(np.floor((px - grid.origin[0]) / grid.resolution).astype(np.int64), 0, grid.occupancy.shape[1] - 1)
         iy = np.clip(np.floor((py - grid.origin[1]) / grid.resolution).astype(np.int64), 0, grid.occupancy.shape[0] - 1)
         n = self.surface_normals[iy, ix]

@@ -4,6 +4,7 @@ lockstep (real bytes, fake clock), as MobileSim/AMRISim send them."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -55,7 +56,9 @@ def test_scans_are_the_true_ranges_at_the_sip_they_follow(world) -> None:  # typ
         # the SIP before the scan's first chunk: the scan was cast from the true pose of that moment
         truth_pose = next(t for t in site.robot.ground_truth if abs(t.t - scan.stamp) < 1e-9)
         assert np.degrees(scan.angles[-1]) == pytest.approx(90 - 180 / 181)
-        mount = laser_poses(np.array([[truth_pose.x, truth_pose.y, truth_pose.yaw]]), site.robot.params)[0]
+        # AMRISim's p3dx models carry the LMS200 at the turning centre, and so does our emulator's
+        at = replace(site.robot.params, laser_x_m=0.0, laser_y_m=0.0, laser_th_rad=0.0)
+        mount = laser_poses(np.array([[truth_pose.x, truth_pose.y, truth_pose.yaw]]), at)[0]
         expected = site.world_at(truth_pose.t).ranges(mount, scan.angles, 32.767)
         hit = np.isfinite(expected)
         assert np.array_equal(np.isfinite(scan.ranges), hit)
