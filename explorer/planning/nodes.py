@@ -19,6 +19,10 @@ nodes. Departures from the released code, all for the mission's sake:
   Map frontiers that fail to plan are parked the same way (:attr:`NodeMemory.parked_frontiers`).
 * A waypoint is dropped for lack of *progress* (its distance did not shrink for N cycles), not for
   time since selection, and it goes to the deleted list so the same spot is not re-proposed at once.
+  The distance is the one left *along the path* while the target is reached by the planner: the way to
+  it may lead away from it first. Measured by the straight line, the goal was suspended after 30 s of
+  driving up a dead-end wing toward the corridor its path took (building_7000009 task 0), and IDLE
+  went back down the wing to the node nearest the goal, three times.
 
 The memory does not know the costmap: what "the map near a point" is, is a *signature* the caller
 computes (see :func:`explorer.planning.step.map_signature`) and hands to :meth:`NodeMemory.wake`.
@@ -243,8 +247,10 @@ class NodeMemory:
     :ivar goal_seen: the goal was in line of sight on the fine map last cycle.
     :ivar cycle: cycles seen.
     :ivar since_selection: cycles since the target was last chosen.
-    :ivar best_distance: the nearest the robot has come to the target since it was chosen (m).
+    :ivar best_distance: the nearest the robot has come to the target since it was chosen (m), along the
+        path while there is one (:meth:`note_progress`).
     :ivar stalled: cycles since the last progress towards the target.
+    :ivar progress_path: the path ``best_distance`` was last measured along (a new plan restarts it).
     :ivar selections: selections made so far.
     :ivar last_pose: the pose of the last cycle, or None before the first.
     :ivar turned: how far the robot has turned since the first cycle, all turns added (rad).
@@ -276,6 +282,7 @@ class NodeMemory:
     since_selection: int = 0
     best_distance: float = float("inf")
     stalled: int = 0
+    progress_path: np.ndarray | None = None
     selections: int = 0
     last_pose: tuple[float, float, float] | None = None
     turned: float = 0.0
@@ -466,7 +473,12 @@ class NodeMemory:
         if self.target is None:
             return False
         self.since_selection += 1
-        d = float(np.hypot(*(self.target - robot_xy)))
+        if self.path is not None and len(self.path) >= 2:
+            d = remaining_along(self.path, np.asarray(robot_xy, dtype=np.float64))
+            if self.path is not self.progress_path:  # a new plan: the distance left is measured anew,
+                self.progress_path, self.best_distance = self.path, d  # the stall count goes on
+        else:
+            d = float(np.hypot(*(self.target - robot_xy)))
         if d <= self.best_distance - self.params.min_progress:
             self.best_distance, self.stalled = d, 0
         else:
@@ -547,4 +559,18 @@ class NodeMemory:
 
     def _clear_target(self) -> None:
         self.target, self.target_is_goal, self.waypoint, self.path = None, False, None, None
-        self.since_selection, self.best_distance, self.stalled = 0, float("inf"), 0
+        self.since_selection, self.best_distance, self.stalled, self.progress_path = 0, float("inf"), 0, None
+
+
+def remaining_along(path: np.ndarray, robot_xy: np.ndarray) -> float:
+    """How far is left along ``path`` (P, 2) from the point of it nearest the robot, plus the robot's
+    distance to that point (m)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    length = np.hypot(ab[:, 0], ab[:, 1])
+    t = np.clip(np.einsum("ij,ij->i", robot_xy - a, ab) / np.maximum(length**2, 1e-12), 0.0, 1.0)
+    foot = a + ab * t[:, None]
+    gap = np.hypot(*(foot - robot_xy).T)
+    k = int(np.argmin(gap))
+    after = np.cumsum(length[::-1])[::-1]  # the length from each segment's start to the path's end
+    return float(gap[k] + after[k] - t[k] * length[k])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from explorer.planning.nodes import NodeMemory, NodeParams
+from explorer.planning.nodes import NodeMemory, NodeParams, remaining_along
 
 ROBOT = np.array([0.0, 0.0])
 
@@ -91,6 +91,36 @@ def test_progress_resets_the_stall_counter_and_reselection_does_not():
     m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=np.array([1.0, 0.0]))  # periodic re-selection
     m.note_progress(np.array([1.0, 0.0]))
     assert m.note_progress(np.array([1.0, 0.0]))
+
+
+def test_progress_along_a_path_that_leads_away_first_keeps_the_goal():
+    """The goal 50 m ahead, its path going 20 m back up a wing before it turns: driving that path is
+    progress, though the straight line to the goal grows (building_7000009 task 0)."""
+    m = _memory(no_progress_cycles=5)
+    m.select(m.goal, is_goal=True, robot_xy=ROBOT)
+    m.path = np.array([[0.0, 0.0], [0.0, 20.0], [50.0, 20.0], [50.0, 0.0]])
+    for k in range(40):  # 2 m a cycle up the wing, and on along the corridor
+        robot = np.array([0.0, 2.0 * k]) if k <= 10 else np.array([2.0 * (k - 10), 20.0])
+        assert not m.note_progress(robot), k
+    assert not m.goal_suspended and m.target is not None
+
+
+def test_a_new_plan_restarts_the_distance_but_not_the_stall_count():
+    m = _memory(no_progress_cycles=4)
+    m.select(np.array([4.0, 0.0]), is_goal=False, robot_xy=ROBOT)
+    m.path = np.array([[0.0, 0.0], [4.0, 0.0]])
+    m.note_progress(ROBOT)
+    m.note_progress(ROBOT)
+    m.path = np.array([[0.0, 0.0], [0.0, 3.0], [4.0, 3.0], [4.0, 0.0]])  # a wall found: a longer way round
+    assert not m.note_progress(ROBOT)  # measured anew along the new plan: 10 m left
+    assert m.best_distance == 10.0
+    assert m.note_progress(ROBOT)  # standing still all along: dropped on the fourth cycle
+
+
+def test_remaining_along_a_path() -> None:
+    path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    assert remaining_along(path, np.array([5.0, 1.0])) == 16.0  # 1 m off it, 5 m of the first leg, 10 m on
+    assert remaining_along(path, np.array([11.0, 9.0])) == 2.0
 
 
 def test_a_failing_goal_is_suspended_not_deleted_and_a_new_poi_revives_it():
