@@ -246,6 +246,17 @@ class LaserClient(ABC):
         """Decode bytes that arrived at ``now``; call :meth:`_data_seen` on valid data and
         :meth:`_deliver` for each complete scan."""
 
+    def _send_and_wait(self, request: bytes, awaiting: object, timeout: float):  # type: ignore[no-untyped-def]
+        """Write ``request`` and read until :meth:`_feed` has stored the reply it recognises as
+        ``awaiting`` in ``self._reply``; that reply, or None on timeout."""
+        self._awaiting, self._reply = awaiting, None
+        try:
+            self.link.write(request)
+            self._read_until(lambda: self._reply is not None, timeout)
+            return self._reply
+        finally:
+            self._awaiting = None
+
     def _receive(self, timeout: float) -> bytes:
         """Bytes from the scanner within ``timeout`` s (returning early once any arrive). A client whose
         scans come inside another device's packets (the simulator's laser on the robot link) reads that

@@ -157,13 +157,7 @@ class HokuyoClient(LaserClient):
         """Send one command and wait for the reply that echoes it (None on timeout)."""
         line = command.encode()
         self._received = 0
-        self._awaiting, self._reply = line[:-1], None
-        try:
-            self.link.write(line)
-            self._read_until(lambda: self._reply is not None, timeout)
-            return self._reply
-        finally:
-            self._awaiting = None
+        return self._send_and_wait(line, line[:-1], timeout)
 
     def _quit_and_flush(self, max_s: float = 0.5) -> None:
         self.link.write(scip.quit_().encode())

@@ -165,10 +165,4 @@ class Lms2xxClient(LaserClient):
     # ------------------------------------------------------------------ commands
     def _command(self, request: bytes, reply_code: int, timeout: float = REPLY_TIMEOUT_S) -> lms.Telegram | None:
         """Send one request and wait for the telegram with ``reply_code`` (None on timeout)."""
-        self._awaiting, self._reply = reply_code, None
-        try:
-            self.link.write(request)
-            self._read_until(lambda: self._reply is not None, timeout)
-            return self._reply
-        finally:
-            self._awaiting = None
+        return self._send_and_wait(request, reply_code, timeout)
