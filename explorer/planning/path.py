@@ -106,6 +106,12 @@ class PlannerParams:
     :ivar unknown_cost: cost factor of crossing an unknown cell (free = 1). Ours: 2.0, so known corridors
         are preferred but a POI in unseen space is still reachable (move_base's ``allow_unknown`` default
         is true); ``math.inf`` makes unknown space impassable.
+    :ivar unknown_tight_cost: a further step cost of an unknown cell that is tight (near an occupied one):
+        the unseen continuation of a wall, where walls go on more often than they end. Ours: 2.0 (such a
+        cell costs 2 + 1 + 2 = 5). Without it, a path slipped round the unseen end of a wall seen only at a
+        grazing angle, as dotted cells, rather than through the open door beside the robot (measured:
+        hospital_narrow task 0 drove past the goal room's door down the corridor and back, SPL 0.48; with
+        it 0.85, and the dev set 0.791 to 0.803).
     :ivar snap_radius: how far a blocked start or goal is moved to the nearest free planning cell (m).
         Ours: 0.6 m; the robot brushing a wall, or a POI placed at a laser gap next to one, still plans.
     :ivar coarse_factor: planning cells a side of a block of the first search level (module notes); 0
@@ -131,6 +137,7 @@ class PlannerParams:
     tight_cost: float = 1.0
     comfort_clearance: float = 0.35
     unknown_cost: float = 2.0
+    unknown_tight_cost: float = 2.0
     snap_radius: float = 0.6
     coarse_factor: int = 2
     band_blocks: int = 2
@@ -142,8 +149,8 @@ class PlannerParams:
             raise ConfigError("robot_radius, clearance and snap_radius must be >= 0, plan_resolution > 0")
         if not self.unknown_cost >= 1.0:
             raise ConfigError(f"unknown_cost must be >= 1 (or inf), got {self.unknown_cost!r}")
-        if self.tight_cost < 0 or self.tight_radius < 0:
-            raise ConfigError("tight_cost and tight_radius must be >= 0")
+        if self.tight_cost < 0 or self.tight_radius < 0 or self.unknown_tight_cost < 0:
+            raise ConfigError("tight_cost, unknown_tight_cost and tight_radius must be >= 0")
         if self.coarse_factor < 0 or self.coarse_factor == 1 or self.band_blocks < 0 or not self.pull_horizon_m > 0:
             raise ConfigError("coarse_factor must be 0 or >= 2, band_blocks >= 0, pull_horizon_m > 0")
         if self.clearance**2 > self.robot_radius**2 - 0.5 * self.plan_resolution**2 + 1e-12:
@@ -438,6 +445,7 @@ class _CostmapLayer:
         weights = cm.weights.copy()
         wsub = np.where(known[cy0:cy1, cx0:cx1], np.float32(1.0), np.float32(p.unknown_cost)).astype(np.float32)
         wsub[t_sub] += np.float32(p.tight_cost)
+        wsub[t_sub & ~known[cy0:cy1, cx0:cx1]] += np.float32(p.unknown_tight_cost)
         wsub[blocked[cy0:cy1, cx0:cx1]] = np.inf
         weights[cy0:cy1, cx0:cx1] = wsub
         new = Costmap(blocked=blocked, occupied=occupied, known=known, weights=weights,

@@ -380,3 +380,24 @@ def test_the_block_search_finds_a_route_exactly_when_a_star_does_and_within_its_
         cost = float(weights[route[1:, 0], route[1:, 1]].sum())
         assert np.isfinite(cost) and cost <= 2.0 * float(weights[best[1:, 0], best[1:, 1]].sum()) + 1e-6
     assert found >= 10
+
+
+def test_the_unseen_continuation_of_a_wall_costs_more_than_open_unknown_space():
+    """A wall seen up to y = 4.6 m; past its seen end the map is unknown. An unknown cell within the
+    tight band of the seen end (where the wall most likely goes on) costs unknown + tight + the
+    unknown-tight surcharge; open unknown space keeps the plain unknown cost; known cells are unchanged."""
+    grid = _room_with_door(0.8)
+    cell = grid.world_to_cell
+    lo, hi = cell(np.array([4.4, 4.6])), cell(np.array([5.4, 6.0]))
+    grid.log_odds[lo[0]:hi[0], lo[1]:hi[1]] = 0.0  # unknown: the wall's end was never seen
+    probes = np.array([[5.05, 4.88],  # unknown, 0.3 m from the last seen wall cell: tight
+                       [5.0, 5.5],  # unknown, open
+                       [5.0, 3.4],  # known, in the door: tight
+                       [3.0, 3.0]])  # known, open
+    for extra in (0.0, 2.0):
+        p = PlannerParams(unknown_tight_cost=extra)
+        cm = build_costmap(grid, p)
+        weights = [float(cm.weights[i, j]) for i, j in cm.to_cell(probes)]
+        assert weights == [p.unknown_cost + p.tight_cost + extra, p.unknown_cost, 1 + p.tight_cost, 1.0]
+    # the default charges it: a hospital_narrow plan slipped round such an end instead of taking a door
+    assert PlannerParams().unknown_tight_cost == 2.0
