@@ -43,6 +43,10 @@ class LocaliserParams:
 
     #: Rebuild the distance field at most this often (s of scan time).
     field_refresh_s: float = 1.0
+    #: Uncertainty added at a controller reset (m, rad): what the robot may have moved unseen between its
+    #: last SIP before the reset and its first after.
+    reanchor_xy_std_m: float = 0.3
+    reanchor_yaw_std_rad: float = 0.15
     #: Half-size of the square window the field covers (m): the laser's useful range plus a margin.
     field_half_size_m: float = 11.0
     #: Rebuild early when the robot is this close to the window's edge (m).
@@ -124,6 +128,8 @@ class LocalisationHealth:
     #: The longest drive (m) without an accepted match, and whether it exceeded ``lost_after_m``.
     longest_unmatched_m: float
     lost_track: bool
+    #: Times the odometry frame was re-anchored after a controller reset (:meth:`Localiser.on_state`).
+    odometry_resets: int = 0
 
     @property
     def match_rate(self) -> float:
@@ -164,6 +170,8 @@ class Localiser:
         self.ekf: PoseEkf | None = None
         self._odom_origin: Pose2 | None = None
         self._last_odom: tuple[float, Pose2] | None = None
+        self._odom_epoch = 0
+        self.odometry_resets = 0
         self._field: DistanceField | None = None
         self._field_built = -math.inf
         self._field_centre = (0.0, 0.0)
@@ -198,6 +206,9 @@ class Localiser:
     def on_state(self, state: RobotState) -> None:
         """One SIP: predict the EKF to its time and fuse the wheel odometry since the previous one."""
         odom = (state.x, state.y, state.yaw)
+        if self._last_odom is not None and state.odometry_epoch != self._odom_epoch:
+            self._reanchor(state, odom)
+            return
         if self._odom_track and state.stamp - self._odom_track[-1][0] < 0.02:
             self._odom_track.pop()  # SIPs read in one burst share a receive time: keep the newest only
         self._odom_track.append((state.stamp, *odom))
@@ -220,6 +231,22 @@ class Localiser:
         self.longest_unmatched_m = max(self.longest_unmatched_m, self.unmatched_m)
         self._last_odom = (state.stamp, odom)
         self._history.append((state.stamp, self.ekf.pose))
+
+    def _reanchor(self, state: RobotState, odom: Pose2) -> None:
+        """The controller was reset: its odometry starts again from zero, in a frame of its own. No motion
+        is read across the reset, ``odom -> base_link`` carries on from where it was (so the map pose does
+        not jump), and the pose is made as uncertain as the robot's unseen coasting (the host was away, the
+        watchdog had to stop it) until the scans fix it again."""
+        before = self.odom_pose
+        self._odom_origin = compose(odom, inverse(before))
+        self._last_odom = (state.stamp, odom)
+        self._odom_track.clear()
+        self._odom_track.append((state.stamp, *odom))
+        self._odom_epoch = state.odometry_epoch
+        self.odometry_resets += 1
+        assert self.ekf is not None
+        self.ekf.inflate(self.params.reanchor_xy_std_m, self.params.reanchor_yaw_std_rad)
+        self.unanchored_m += self.params.reanchor_xy_std_m
 
     def on_scan(self, scan: Scan) -> MatchResult | None:
         """One scan: :meth:`match_scan`, then :meth:`maintain` (map it, refresh the matcher's field)."""
@@ -410,7 +437,8 @@ class Localiser:
                                   self.matches_rejected, self.matches_gated, self.matches_skipped, self.scans_invalid,
                                   self.scans_out_of_order, self.closures_applied, self.closures_rejected,
                                   tuple(tuple(float(v) for v in row) for row in cov), std,  # type: ignore[arg-type]
-                                  round(self.longest_unmatched_m, 3), self.longest_unmatched_m > self.params.lost_after_m)
+                                  round(self.longest_unmatched_m, 3), self.longest_unmatched_m > self.params.lost_after_m,
+                                  self.odometry_resets)
 
     def estimate(self) -> PoseEstimate | None:
         """The fused pose and twist in nav_msgs/Odometry form."""

@@ -34,6 +34,7 @@ from p3dx_driver.protocol.sip import (
     EncoderPacket,
     PositionUnwrapper,
     RobotIdentity,
+    wrap_delta,
     StandardSip,
     parse_encoder,
     parse_gyro,
@@ -70,6 +71,13 @@ RECONNECT_RETRY_S = 0.5
 MAX_PENDING_SIPS = 50
 #: Resend the current setpoints (or PULSE) this often: well inside the 2 s watchdog, as ARIA's 500 ms.
 KEEPALIVE_S = 0.3
+#: After a reconnect, a pose this much further (m, rad) than the robot could have moved while the host was
+#: away means the controller was reset: a brown-out with no reset packet still shows as a jump.
+RESET_JUMP_MARGIN_M = 0.1
+RESET_JUMP_MARGIN_RAD = 0.15
+#: Braking assumed without a CONFIG packet (m/s², rad/s²): ARCOS's TransDecel and RotDecel defaults.
+DEFAULT_DECEL_M_S2 = 0.3
+DEFAULT_ROT_DECEL_RAD_S2 = math.radians(100.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,6 +104,9 @@ class RobotState:
     gyro_rad_s: float | None = None
     #: The sonar readings this SIP carried, in SI units with their transducers' poses.
     sonar: tuple[SonarReading, ...] = ()
+    #: Counts the controller resets seen (:attr:`P3dxRobot.controller_resets`): x, y and yaw of states
+    #: with different epochs are in different odometry frames, so no motion may be read between them.
+    odometry_epoch: int = 0
 
     @property
     def stalled(self) -> bool:
@@ -151,7 +162,13 @@ class P3dxRobot:
         self.last_malformed = ""
         self._first_sip_time: float | None = None
         self._unwrap = PositionUnwrapper()
-        self._origin = (0, 0)
+        self._origin: tuple[int, int] | None = None
+        #: Controller resets seen (a reset packet, or a pose jump after a reconnect); see
+        #: :attr:`RobotState.odometry_epoch`.
+        self.controller_resets = 0
+        self._reset_announced = False
+        #: The last state before the link was lost, kept to judge the first SIP after the reconnect.
+        self._resumed_from: RobotState | None = None
         self._last_sip_time = 0.0
         self._last_tx = -math.inf
         self._want_motors = False
@@ -199,7 +216,10 @@ class P3dxRobot:
         self.params = params_for(self.identity.robot_class, self.identity.subclass, laser_override=self._laser_override)
         self._send(cmd.open_connection())
         self._send(cmd.pulse())
-        self._unwrap = PositionUnwrapper()
+        # The odometry frame survives a reconnect (the wrap counters keep unwrapping) unless the first
+        # SIP shows the controller was reset (see _on_sip).
+        if self.state is not None:
+            self._resumed_from = self.state
         self.state = None
         self._pending.clear()
         self.config = self._request_config()
@@ -268,6 +288,14 @@ class P3dxRobot:
                 raise ConnectionLost(f"no SIP within {timeout} s")
         self._keepalive()
         return self._pending.popleft()
+
+    def take_backlog(self) -> list[RobotState]:
+        """The SIPs still queued behind the one :meth:`read_state` returned, oldest first, and the queue
+        emptied: what a host that was late (frozen, swapped out) catches up on, so that it acts on the
+        newest state and not on one from seconds ago."""
+        backlog = list(self._pending)
+        self._pending.clear()
+        return backlog
 
     @property
     def sip_rate_hz(self) -> float:
@@ -429,6 +457,7 @@ class P3dxRobot:
         elif frame.type == SIMSTAT_PACKET:
             self._on_simstat(frame)
         elif frame.type in RESET_PACKETS and self.connected:
+            self._reset_announced = True
             self._mark_lost("the microcontroller reset")
         for handler in self._listeners.get(frame.type, ()):
             handler(frame, self.clock.now())
@@ -448,7 +477,9 @@ class P3dxRobot:
         p = self.params
         assert p is not None
         now = self.clock.now()
-        if self.state is None:
+        if self._resumed_from is not None:
+            self._judge_resumed(sip, now)
+        if self._origin is None:
             self._origin = (_signed15(sip.x_raw), _signed15(sip.y_raw))
         cx, cy = self._unwrap.update(sip.x_raw, sip.y_raw)
         left = sip.left_vel_mm_s * p.vel_conv / 1000.0
@@ -467,7 +498,7 @@ class P3dxRobot:
             left_wheel_m_s=left, right_wheel_m_s=right, battery_v=sip.battery_v, motors_enabled=sip.motors_enabled,
             estop=sip.estop_pressed, left_stall=sip.left_stall, right_stall=sip.right_stall,
             front_bumpers=sip.front_bumpers, rear_bumpers=sip.rear_bumpers, sip=sip, gyro_rad_s=gyro,
-            sonar=sonar_readings(sip.sonar, p) if sip.sonar else (),
+            sonar=sonar_readings(sip.sonar, p) if sip.sonar else (), odometry_epoch=self.controller_resets,
         )
         if len(self._pending) == self._pending.maxlen:
             self.sips_dropped += 1
@@ -476,6 +507,48 @@ class P3dxRobot:
         if self._first_sip_time is None:
             self._first_sip_time = now
         self._last_sip_time = now
+
+    def _judge_resumed(self, sip: StandardSip, now: float) -> None:
+        """The first SIP after a reconnect: was the controller reset meanwhile? A reset packet says so. A
+        brown-out may send none; then the pose says so: it jumped further than the robot could have
+        coasted on its last velocity until its watchdog stopped it, and braked (the reconnect itself
+        proves nothing: our CLOSE at every baud ends a session that survived). Then the odometry starts
+        a new epoch, counted from this SIP."""
+        before, self._resumed_from = self._resumed_from, None
+        assert before is not None and self.params is not None
+        p = self.params
+        old = before.sip
+        jump_m = math.hypot(wrap_delta(sip.x_raw - old.x_raw), wrap_delta(sip.y_raw - old.y_raw)) * p.dist_conv / 1000.0
+        jump_rad = abs(float(wrap_angle((sip.th_raw - old.th_raw) * p.angle_conv)))
+        coast_s = min(now - before.stamp, self.watchdog_s)
+        decel, rot_decel = self._decelerations()
+        # The firmware drives on toward the last setpoint, so the faster of it and the last measured speed.
+        v = max(abs(before.v), abs(self._setpoint[0]) * p.vel_conv / 1000.0)
+        w = max(abs(before.w), math.radians(abs(self._setpoint[1])))
+        coast_m = v * coast_s + v * v / (2.0 * decel)
+        coast_rad = w * coast_s + w * w / (2.0 * rot_decel)
+        jumped = jump_m > coast_m + RESET_JUMP_MARGIN_M or jump_rad > coast_rad + RESET_JUMP_MARGIN_RAD
+        if not (self._reset_announced or jumped):
+            return
+        why = "reset packet" if self._reset_announced else \
+            f"the pose jumped {jump_m:.2f} m / {math.degrees(jump_rad):.0f} deg"
+        self._reset_announced = False
+        self.controller_resets += 1
+        self._unwrap, self._origin = PositionUnwrapper(), None  # counting starts again at this SIP
+        log.warning("the controller was reset while the link was down (%s): odometry epoch %d", why,
+                    self.controller_resets)
+
+    def _decelerations(self) -> tuple[float, float]:
+        """The controller's braking (m/s², rad/s²): CONFIG's, or ARCOS's slowest defaults without one."""
+        c = self.config
+        decel = c.trans_decel_mm_s2 / 1000.0 if c is not None and c.trans_decel_mm_s2 > 0 else DEFAULT_DECEL_M_S2
+        rot = math.radians(c.rot_decel_deg_s2) if c is not None and c.rot_decel_deg_s2 > 0 else DEFAULT_ROT_DECEL_RAD_S2
+        return decel, rot
+
+    @property
+    def watchdog_s(self) -> float:
+        """The controller's watchdog (CONFIG), or ARCOS's 2 s default without a CONFIG."""
+        return self.config.watchdog_ms / 1000.0 if self.config is not None and self.config.watchdog_ms else 2.0
 
     def _wait_for(self, predicate, timeout: float) -> Frame | None:  # type: ignore[no-untyped-def]
         deadline = self.clock.now() + timeout

@@ -53,6 +53,9 @@ ESTOP_DECEL_RAD_S2 = math.radians(500.0)
 #: Commands an ESTOP in progress drops until the robot stands still (AMRISim's ``eStopInProgress``).
 _MOTION_COMMANDS = frozenset({Command.VEL, Command.RVEL, Command.ROTATE, Command.VEL2, Command.MOVE,
                               Command.HEAD, Command.DHEAD, Command.STOP})
+#: Commands that move the robot or change how it moves: what :attr:`ArcosEmulator.command_observer` hears.
+AUDITED_COMMANDS = _MOTION_COMMANDS | {Command.ENABLE, Command.ESTOP, Command.SETA, Command.SETV, Command.SETRA,
+                                       Command.SETRV, Command.SETO}
 #: The simulator's commands this emulator answers (firmware_protocol.md §9.1); SIM_SET_POSE is read apart.
 _SIM_COMMANDS = frozenset({sim.SimCommand.SIM_LRF_ENABLE, sim.SimCommand.OLD_LRF_ENABLE,
                            sim.SimCommand.SIM_LRF_SET_FOV_START, sim.SimCommand.OLD_LRF_CFG_START,
@@ -146,8 +149,13 @@ class EmulatorConfig:
     sip_cycle_s: float = 0.1
     watchdog_s: float = 2.0
     battery_v: float = 12.8
-    #: Volts lost per hour of driving; the battery never drops below 11.0 V in the emulator.
+    #: Volts lost per hour of driving. Driving alone never takes the battery below 11.0 V; a fault
+    #: (:meth:`ArcosEmulator.drain_battery`) can, down to the shutdown voltage.
     battery_drain_v_per_h: float = 0.3
+    #: CONFIG LowBattery (the alarm) and ShutdownVoltage (the controller switches itself off), V: ARCOS's
+    #: FLASH defaults.
+    low_battery_v: float = 11.5
+    shutdown_v: float = 11.0
     physics_dt: float = 0.01
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     odometry_error: OdometryError = OdometryError()
@@ -228,6 +236,20 @@ class ArcosEmulator:
         self.sonar: SonarSource | None = None
         #: Sonar readings sent, for the emulator's figures.
         self.sonar_readings_sent = 0
+        #: Called as ``(time, command number, integer argument)`` for every motion command the controller
+        #: acts on (:data:`AUDITED_COMMANDS`): how a fault campaign checks that nothing it executed was
+        #: other than what the host sent. None: no audit.
+        self.command_observer: Callable[[float, int, int], None] | None = None
+        #: Called as ``(time, v, w, braking)`` after every physics step: the true body velocity, and whether
+        #: the controller now steers it to a standstill (motors off, watchdog, e-stop, zero setpoints). How
+        #: a fault campaign times a stop while no SIP flows (a reset controller, a cut cable). None: no one
+        #: asks.
+        self.motion_observer: Callable[[float, float, float, bool], None] | None = None
+        #: Extra volts per second drained while switched on (:meth:`drain_battery`).
+        self._fault_drain_v_s = 0.0
+        #: True once the battery fell below the shutdown voltage: the controller is off for good.
+        self.powered_off = False
+        self.controller_resets = 0
         self._restore_defaults()
 
     # ------------------------------------------------------------------ defaults and status
@@ -281,6 +303,7 @@ class ArcosEmulator:
             robot_class=self.config.robot_class, subclass=self.config.subclass, serial_number="EMU",
             name=self.config.name, sip_cycle_ms=round(self.config.sip_cycle_s * 1000),
             watchdog_ms=round(self.config.watchdog_s * 1000), auto_baud=self.config.auto_baud,
+            low_battery_dv=round(self.config.low_battery_v * 10), shutdown_voltage_dv=round(self.config.shutdown_v * 10),
             trans_vel_max_mm_s=round(lim.max_vel_m_s * 1000), rot_vel_max_deg_s=round(math.degrees(lim.max_rotvel_rad_s)),
             trans_accel_mm_s2=round(lim.trans_accel_m_s2 * 1000), trans_decel_mm_s2=round(lim.trans_decel_m_s2 * 1000),
             rot_accel_deg_s2=round(math.degrees(lim.rot_accel_rad_s2)), rot_decel_deg_s2=round(math.degrees(lim.rot_decel_rad_s2)),
@@ -291,6 +314,8 @@ class ArcosEmulator:
     def receive(self, data: bytes, now: float) -> None:
         """Bytes arrived from the host at time ``now``."""
         self.advance(now)
+        if self.powered_off:
+            return
         for frame in self._decoder.feed(data):
             self.packets_received += 1
             self._last_rx = now
@@ -322,7 +347,10 @@ class ArcosEmulator:
             if self._next_sip is not None:
                 step_end = min(step_end, self._next_sip)
             self._physics(step_end - self._t)
+            self._battery_step(step_end - self._t)
             self._t = step_end
+            if self.motion_observer is not None:
+                self.motion_observer(self._t, self.motion.v, self.motion.w, self._targets() == (0.0, 0.0))
             if step_end > self._track[-1][0]:
                 self._track.append((step_end, *self.true_pose))
             if self._next_sip is not None and self._t >= self._next_sip - 1e-12:
@@ -374,10 +402,21 @@ class ArcosEmulator:
         self._baud_fallback = None
         self._restore_defaults()
 
-    def reset_controller(self) -> None:
-        """Power-on-like reset: announce it with a 0xFF packet and drop the connection."""
-        self._out += encode_frame(RESET_PACKET_TYPE)
+    def reset_controller(self, announce: bool = True) -> None:
+        """A power-on reset (a brown-out, the reset button): the connection drops, the motors are off and
+        the odometry and wheel counters start again from zero. ``announce`` sends the 0xFF packet first,
+        as ARCOS does when it can; a brown-out may not."""
+        if announce:
+            self._out += encode_frame(RESET_PACKET_TYPE)
+        self.controller_resets += 1
+        self.odometry = _Odometry(at_last_sip=(self._t, 0.0, 0.0))
         self.end_session()
+
+    def drain_battery(self, to_v: float, v_per_s: float = 0.0) -> None:
+        """A failing battery: the voltage drops to ``to_v`` now and on by ``v_per_s``; below
+        :attr:`EmulatorConfig.shutdown_v` the controller switches itself off (no SIPs, motors off)."""
+        self.battery_v = to_v
+        self._fault_drain_v_s = v_per_s
 
     # ------------------------------------------------------------------ command handling
     def _handle(self, command: ReceivedCommand) -> None:
@@ -422,6 +461,8 @@ class ArcosEmulator:
     def _command(self, c: ReceivedCommand) -> None:
         n, a = c.number, c.int_arg
         m, lim = self.motion, self.limits
+        if self.command_observer is not None and n in AUDITED_COMMANDS:
+            self.command_observer(self._t, int(n), int(a))
         if n == Command.ENABLE:
             self.motors_enabled = bool(a) and not self.estop_pressed
         elif n == Command.SETA:
@@ -620,7 +661,16 @@ class ArcosEmulator:
                 m.move_remaining, m.trans_target = None, 0.0
         half = 0.5 * self.params.track_m * w
         self._odometry_step((v - half) * dt, (v + half) * dt, dt)
-        self.battery_v = max(11.0, self.battery_v - self.config.battery_drain_v_per_h * dt / 3600.0 * (abs(v) > 0))
+        self.battery_v = max(min(11.0, self.battery_v),
+                             self.battery_v - self.config.battery_drain_v_per_h * dt / 3600.0 * (abs(v) > 0))
+
+    def _battery_step(self, dt: float) -> None:
+        """A fault's drain, and the controller's shutdown below ShutdownVoltage."""
+        if self._fault_drain_v_s:
+            self.battery_v -= self._fault_drain_v_s * dt
+        if not self.powered_off and self.battery_v < self.config.shutdown_v:
+            self.powered_off = True
+            self.end_session()
 
     def _odometry_step(self, true_left: float, true_right: float, dt: float) -> None:
         """Integrate what the encoders *measure*, with the configured error model."""

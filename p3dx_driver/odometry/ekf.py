@@ -142,6 +142,10 @@ class PoseEkf:
         self.t += dt
 
     # ------------------------------------------------------------------ measurements
+    def inflate(self, xy_std: float, yaw_std: float) -> None:
+        """Add independent uncertainty to the pose (motion no sensor saw: a gap in the odometry)."""
+        self._f.P[:3, :3] += np.diag([xy_std**2, xy_std**2, yaw_std**2])
+
     def update_odometry(self, v: float, w: float) -> None:
         """Wheel odometry: forward speed and yaw rate over the last SIP interval."""
         n = self.noise

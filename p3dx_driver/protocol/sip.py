@@ -241,13 +241,14 @@ class PositionUnwrapper:
     def update(self, x_raw: int, y_raw: int) -> tuple[int, int]:
         """Feed one SIP's counters; return the accumulated (x, y) in counts since the first SIP."""
         if self._last is not None:
-            self.x += _wrap_delta(x_raw - self._last[0])
-            self.y += _wrap_delta(y_raw - self._last[1])
+            self.x += wrap_delta(x_raw - self._last[0])
+            self.y += wrap_delta(y_raw - self._last[1])
         self._last = (x_raw, y_raw)
         return self.x, self.y
 
 
-def _wrap_delta(d: int) -> int:
+def wrap_delta(d: int) -> int:
+    """A change of a 15-bit position counter, taking a jump of more than 4096 counts as a wrap (ARIA)."""
     if d > 0x1000:
         d -= 0x8000
     elif d < -0x1000:

@@ -19,12 +19,14 @@ class FaultInjector:
     :ivar flip_prob: probability that each byte has one random bit flipped.
     :ivar junk_prob: probability, per chunk, that a few random bytes are inserted before it.
     :ivar cut: while True, every byte in this direction is lost (the cable is out).
+    :ivar garbage: while True, every byte is replaced by a random one (a device babbling, a wrong baud).
     """
 
     drop_prob: float = 0.0
     flip_prob: float = 0.0
     junk_prob: float = 0.0
     cut: bool = False
+    garbage: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -37,6 +39,9 @@ class FaultInjector:
         if self.cut:
             self.bytes_dropped += len(data)
             return b""
+        if self.garbage:
+            self.bytes_flipped += len(data)
+            return self._rng.integers(0, 256, len(data), dtype=np.uint8).tobytes()
         if not data or (self.drop_prob == 0 and self.flip_prob == 0 and self.junk_prob == 0):
             return data
         arr = np.frombuffer(data, dtype=np.uint8).copy()

@@ -41,6 +41,9 @@ class LockstepLink:
         self.to_host = to_host or FaultInjector()
         self._baud = baud
         self._closed = False
+        #: While True the device is unplugged: reads, writes and reopens fail as they do for a USB adapter
+        #: that has vanished (a fault to inject; the device itself runs on).
+        self.unplugged = False
         #: Wall seconds spent inside the emulated device (its physics, ray casting, encoding): what a real
         #: robot or scanner would spend on its own hardware, so cycle-time figures can leave it out.
         self.device_seconds = 0.0
@@ -80,6 +83,8 @@ class LockstepLink:
             self.clock.advance_to(min(deadline, nxt if math.isfinite(nxt) else deadline))
 
     def reopen(self) -> None:
+        if self.unplugged:
+            raise LinkError(f"{self.url}: no such device (unplugged)")
         self._closed = False
         self._baud = self._initial_baud
 
@@ -89,6 +94,8 @@ class LockstepLink:
     def _check_open(self) -> None:
         if self._closed:
             raise LinkError(f"{self.url} is closed")
+        if self.unplugged:
+            raise LinkError(f"{self.url}: device unplugged")
 
 
 def open_lockstep(url: str, **options: object) -> LockstepLink:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import pty
 
 import pytest
 
@@ -165,6 +167,38 @@ def test_reconnect_over_pty_after_cable_drop() -> None:
             assert robot.reconnects == 1
     finally:
         server.stop()
+
+
+def test_reconnect_follows_a_by_id_link_to_the_adapter_s_new_name(tmp_path) -> None:
+    """A USB adapter that re-enumerates comes back under another /dev/ttyUSBn; udev's /dev/serial/by-id
+    link follows it. Given the link, the driver reopens the link, not the name it once resolved to."""
+    from p3dx_driver.emulator.server import PtyServer
+
+    robot_emu = ArcosEmulator(EmulatorConfig())
+    by_id = tmp_path / "usb-FTDI_FT232R_USB_UART_A1B2C3-if00-port0"
+    first = PtyServer(robot_emu, link=by_id)
+    first.start()
+    second = None
+    try:
+        with P3dxRobot.connect(str(by_id)) as robot:
+            before = robot.read_state()
+            old_name = first.path
+            first.stop()  # unplugged: the old tty is gone, and so is the link
+            spare = pty.openpty()  # someone else takes the old number meanwhile, as another adapter would
+            try:
+                second = PtyServer(robot_emu, link=by_id)  # replugged: a new tty, the same link
+                second.start()
+                assert second.path != old_name
+                after = robot.read_state()
+            finally:
+                for fd in spare:
+                    os.close(fd)
+            assert robot.reconnects == 1 and robot.controller_resets == 0
+            assert after.stamp > before.stamp
+    finally:
+        for server in (first, second):
+            if server is not None:
+                server.stop()
 
 
 def test_client_that_died_leaves_robot_open_and_next_client_closes_it(lockstep) -> None:
