@@ -53,7 +53,8 @@ panel. PlotJuggler 4 opens the single ``.mcap`` file inside the bag directory (n
 Crash safety: Ctrl-C is safe as long as the caller calls :meth:`BagLogger.close` in a ``finally`` (it
 writes the index and ``metadata.yaml``); do not wrap a long run in ``with Writer(...)``, which aborts on any
 exception. Against SIGKILL and power loss, the open MCAP chunk (or ROS 1 chunk) is closed, flushed and
-fsync'ed every ``flush_period_s`` (1 s) of wall time, so an unfinalised bag loses at most about that much.
+fsync'ed every ``flush_period_s`` (1 s) of wall time (``p3dx-explore`` times it by the run's clock: the
+wall on a robot, robot time in lockstep), so an unfinalised bag loses at most about that much.
 The fsync runs on a helper thread so that a slow disk never stalls a control cycle.
 This uses two private parts of rosbags 0.11 (``Writer.storage.close_chunk()`` / ``.bio`` for MCAP,
 ``rosbag1.Writer.write_chunk()`` / ``.chunks`` / ``.bio`` for ROS 1); they are pinned by
@@ -326,6 +327,13 @@ class BagLogger:
         self._sync_wanted = threading.Event()
         self._sync_stop = False
         self._sync_fd = -1
+        #: Why the bag stopped taking messages before :meth:`close` (a full disk, storage gone), or None.
+        #: The bag then holds what was written before, and the mission goes on without it.
+        self.truncated: str | None = None
+        #: Bag time (clock seconds) of the last message written before the truncation.
+        self.last_stamp_ns: int | None = None
+        #: Messages not written because the bag was truncated.
+        self.dropped = 0
 
     # ------------------------------------------------------------------ life cycle
     def open(self) -> BagLogger:
@@ -364,7 +372,16 @@ class BagLogger:
         self._closed = True
         self._stop_syncer()
         writer, self._writer = self._writer, None
-        writer.close()
+        if self.truncated is not None:
+            _close_quietly(writer)
+            return
+        try:
+            writer.close()
+        except OSError as exc:  # the index and metadata did not fit: the chunks before them are on disk
+            self.truncated = f"finalising failed ({exc.strerror or exc})"
+            log.warning("bag %s: %s; recover it with p3dx-bag-recover", self.path, self.truncated)
+            _close_quietly(writer)
+            return
         log.info("bag %s closed: %d messages, %.1f MB", self.path, sum(self.counts.values()), self.bytes_written / 1e6)
 
     def __enter__(self) -> BagLogger:
@@ -380,6 +397,13 @@ class BagLogger:
         return self.path if self.ros1 else self.path / f"{self.path.name}.mcap"
 
     # ------------------------------------------------------------------ time
+    @property
+    def last_stamp_s(self) -> float | None:
+        """Clock time (s) of the newest message written, or None before the first."""
+        if self.last_stamp_ns is None or self.epoch_offset_ns is None:
+            return None
+        return (self.last_stamp_ns - self.epoch_offset_ns) / 1e9
+
     def to_ns(self, stamp: float) -> int:
         """Bag time (int ns) of a clock stamp (s)."""
         if self.epoch_offset_ns is None:
@@ -628,6 +652,9 @@ class BagLogger:
 
     # ------------------------------------------------------------------ writing
     def _write(self, topic: str, t_ns: int, msg: Any) -> None:
+        if self.truncated is not None:
+            self.dropped += 1
+            return
         if self._writer is None:
             raise BagError(f"{self.path}: the bag is {'closed' if self._closed else 'not open'}")
         t0 = time.perf_counter()
@@ -638,13 +665,22 @@ class BagLogger:
         data = self.ts.serialize_ros1(msg, typename) if self.ros1 else self.ts.serialize_cdr(msg, typename)
         try:
             self._writer.write(conn, t_ns, data)
-        except OSError as exc:  # disk full, storage removed: name the bag
-            raise BagError(f"{self.path}: writing {topic} failed ({exc.strerror or exc})") from exc
+        except OSError as exc:  # disk full, storage removed: the mission goes on, the bag stops here
+            self._truncate(f"writing {topic} failed ({exc.strerror or exc})")
+            return
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.bytes_written += len(data)
+        self.last_stamp_ns = t_ns
         if self.flush_period_s > 0 and self._wall() - self._last_flush >= self.flush_period_s:
             self.flush()
         self.busy_s += time.perf_counter() - t0
+
+    def _truncate(self, why: str) -> None:
+        """Stop taking messages: a write failed. What the flushes put on disk stays readable
+        (:func:`recover_bag`); the run must not end for want of its log."""
+        self.truncated = why
+        self.dropped += 1
+        log.error("bag %s truncated: %s; the mission goes on without it", self.path, why)
 
     def _add_connection(self, topic: str, typename: str) -> Any:
         latched = topic in _LATCHED_TOPICS
@@ -671,6 +707,9 @@ class BagLogger:
             bio.flush()
             if self.fsync:
                 self._request_fsync(bio.fileno())
+        except OSError as exc:  # disk full: what the earlier flushes wrote stays
+            self._truncate(f"flushing a chunk failed ({exc.strerror or exc})")
+            return
         except AttributeError as exc:  # rosbags changed its internals: keep logging, lose crash safety
             self._flush_ok = False
             log.warning("rosbags internals changed (%s): bags are no longer flushed every %.1f s; a crash "
@@ -716,6 +755,22 @@ class BagLogger:
         if not ok and self.flush_period_s > 0:
             log.warning("this rosbags version lacks the chunk-flush internals; a crash may lose up to 1 MiB")
         return ok
+
+
+def _close_quietly(writer: Any) -> None:
+    """Release a writer whose file can take no more bytes (its own close raises again: nothing to add)."""
+    try:
+        writer.close()
+    except Exception as exc:  # a failing disk or the writer's state after a failed write: keep the chunks
+        log.debug("closing a truncated bag: %s", exc)
+    for attr in ("bio", "storage"):  # let the descriptor go even when close() stopped half-way
+        f = getattr(writer, attr, None)
+        f = getattr(f, "bio", f)
+        try:
+            if f is not None and hasattr(f, "close"):
+                f.close()
+        except Exception:  # the same full disk
+            pass
 
 
 # ====================================================================== recovery

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from explorer.bag import BagLogger, GroundTruthFeed
-from explorer.mission import CycleInfo, Mission, MissionConfig
+from explorer.mission import CycleInfo, Mission, MissionConfig, MissionResult
 from explorer.report import RunRecord, truth_in_map, write_report
 from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
 from p3dx_driver.clock import FakeClock
@@ -36,27 +36,41 @@ from p3dx_driver.robot import P3dxRobot
 app = typer.Typer(add_completion=False, help=__doc__)
 
 
-def _load_config(ctx: typer.Context, path: Path | None) -> Path | None:
-    """``--config FILE``: a TOML file whose keys are option names (``goal = [12, -3]``, ``goal_tolerance = 0.5``).
+def option_defaults(text: str, known: set[str], source: Path) -> dict[str, Any]:
+    """The option defaults a ``--config`` TOML file sets (pure: ``source`` only names it).
 
-    Its values become the options' defaults, so anything given on the command line still wins.
+    :raises ConfigError: not TOML, or a key that is no option.
     """
-    if path is None:
-        return None
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
     try:
-        values = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise typer.BadParameter(f"cannot read {path}: {exc.strerror}") from None
+        values = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise typer.BadParameter(f"{path} is not valid TOML: {exc}") from None
-    known = {p.name for p in ctx.command.params}
+        raise ConfigError(f"{source} is not valid TOML: {exc}") from None
     unknown = sorted(set(values) - known)
     if unknown:
-        raise typer.BadParameter(f"{path}: unknown option(s) {', '.join(unknown)}")
+        raise ConfigError(f"{source}: unknown option(s) {', '.join(unknown)}")
+    return values
+
+
+def _load_config(ctx: typer.Context, path: Path | None) -> Path | None:
+    """``--config FILE``: a TOML file whose keys are option names (``goal = [12, -3]``, ``goal_tolerance = 0.5``).
+
+    Its values become the options' defaults, so anything given on the command line still wins, and each
+    is checked as the option would be (its type and range).
+    """
+    if path is None:
+        return None
+    try:
+        values = option_defaults(path.read_text(encoding="utf-8"), {p.name for p in ctx.command.params}, path)
+    except OSError as exc:
+        raise typer.BadParameter(f"cannot read {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise typer.BadParameter(f"{path} is not UTF-8 text") from None
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc)) from None
     ctx.default_map = {**(ctx.default_map or {}), **values}
     return path
 
@@ -106,6 +120,8 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             vmax: float = typer.Option(0.5, "--vmax", min=0.05, max=0.5, help="Top speed, m/s (the policy's range is 0..0.5)."),
             goal_tolerance: float = typer.Option(0.5, "--goal-tolerance", min=0.1, help="Arrival radius, m."),
             time_limit: float = typer.Option(1200.0, "--time-limit", min=1.0, help="Give up after this much robot time, s."),
+            estop_wait: float = typer.Option(120.0, "--estop-wait", min=0.0, max=3600.0, help="An e-stop pressed mid-run is waited on this long for its release, s; then the run ends 'estop'."),
+            min_battery: float | None = typer.Option(None, "--min-battery", min=10.0, max=14.0, help="End the run 'battery_low' below this battery voltage, V (default: the controller's LowBattery alarm, 11.5 V)."),
             bag: Path | None = typer.Option(None, "--bag", help="Bag path (default: REPORT/bag, or REPORT/bag.bag for ros1)."),
             bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
             report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
@@ -153,12 +169,15 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                     truth = _emulator_truth(site) if site is not None else \
                         _simulator_truth(robot) if laser == SIM_LASER else None
                     default_bag = run_dir / ("bag.bag" if bag_format == "ros1" else "bag")
-                    _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
-                         MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
-                                       time_limit_s=time_limit), site)
+                    result = _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
+                                  MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
+                                                time_limit_s=time_limit, estop_wait_s=estop_wait,
+                                                min_battery_v=min_battery), site)
         finally:  # the emulator's servers outlive the robot's close, so its stop sequence reaches them
             for server in servers:
                 server.stop()
+        if not result.success:
+            raise SystemExit(2)
 
 
 def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,
@@ -224,9 +243,12 @@ def _simulator_truth(robot: P3dxRobot) -> _Truth | None:
 
 
 def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
-         bag_format: str, config: MissionConfig, site=None) -> None:  # type: ignore[no-untyped-def]
+         bag_format: str, config: MissionConfig, site=None) -> MissionResult:  # type: ignore[no-untyped-def]
+    """The mission with its bag, live line and report; its result (the caller sets the exit code)."""
     interactive = sys.stdout.isatty()
-    logger = BagLogger(bag_path, fmt=bag_format).open()  # type: ignore[arg-type]
+    # Flushed by the run's own clock: wall time on a robot, robot time in lockstep (so an emulated run's
+    # bag is cut into the same chunks however fast the machine runs it).
+    logger = BagLogger(bag_path, fmt=bag_format, wall_clock=robot.clock.now).open()  # type: ignore[arg-type]
     start_truth = truth.start if truth is not None else None
     truth_feed = GroundTruthFeed(logger, truth.source, truth.start) if truth is not None else None
 
@@ -264,7 +286,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
             typer.echo(line)
 
     mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle)
-    previous = signal.signal(signal.SIGINT, lambda *_: mission.request_stop())
+    # Ctrl-C, and a service manager's or a batch system's stop: end the mission, stop the robot, close the bag.
+    previous = {sig: signal.signal(sig, lambda *_: mission.request_stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         assert robot.params is not None
         logger.static_tf(robot.clock.now(), mission.mount, sonar_poses=robot.params.sonar_poses)
@@ -276,12 +299,19 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
         if truth_feed is not None:
             truth_feed.collisions()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         logger.close()
     truth_xy = truth_in_map(truth.source.ground_truth, start_truth) if truth is not None else None
     collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in truth.source.collision_events] \
         if truth is not None else []
-    extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy}
+    extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy,
+             "incidents": [list(i) for i in result.incidents], "bag_truncated": logger.truncated,
+             "controller_resets": robot.controller_resets}
+    if logger.truncated is not None:  # mission time of the bag's last message, and what it left out
+        last = logger.last_stamp_s
+        extra["bag_truncated_at_s"] = None if last is None else round(last - result.started_at, 2)
+        extra["bag_messages_dropped"] = logger.dropped
     if truth is not None:
         extra["truth_source"] = "emulator" if truth.collisions_known else "simulator SIMSTAT (pose only)"
     if site is not None:
@@ -296,8 +326,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
                                                          truth_knows_contacts=truth is None or truth.collisions_known),
                          grid=mission.grid)
     typer.echo(("\n" if interactive else "") + files.text)
-    if not result.success:
-        raise SystemExit(2)
+    return result
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -37,13 +38,18 @@ from explorer.planning.path import PlannerParams
 from explorer.planning.step import Decision, Outcome, StepParams, observe, select
 from explorer.policy.state import waypoint_in_robot_frame
 from explorer.safety import HARD_STOP, SafetyEvent, SafetyParams, SafetySupervisor, scan_points_in_robot
-from p3dx_driver.errors import ConnectionLost
+from p3dx_driver.errors import ConnectionLost, PolicyError, ScannerStalled
 from p3dx_driver.lasers.client_base import LaserClient
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.robot import P3dxRobot, RobotState
 from p3dx_driver.sim.map_file import OccupancyMap
 
 log = logging.getLogger(__name__)
+
+#: ARCOS's LowBattery alarm default (V), for a controller that sends no CONFIG.
+DEFAULT_LOW_BATTERY_V = 11.5
+#: Battery readings at or below this (V) are no reading: a simulator or a board without the sensor.
+NO_BATTERY_READING_V = 1.0
 
 #: A return counts as a mover only if every cell this near it (m) is long seen free: two cells, so a wall
 #: seen a cell or two off (the pose's error, the grid's quantisation) is not taken for one.
@@ -86,6 +92,26 @@ class MissionConfig:
     align_above_rad: float = 1.75
     align_below_rad: float = 0.6
     align_rate_rad_s: float = 1.0
+    # Faults ridden out or ended on (docs/faults.md); the robot stands still meanwhile.
+    #: The newest scan older than this (s), or than three scan periods of this scanner, is stale: the
+    #: robot stops until a fresh one comes.
+    scan_max_age_s: float = 0.6
+    #: A scanner that stalls or unplugs mid-run is reopened every ``laser_retry_s`` for this long (s)
+    #: before the mission ends ``laser_failed``.
+    laser_recover_s: float = 15.0
+    laser_retry_s: float = 1.0
+    #: An e-stop pressed mid-run is waited on for this long (s), then the mission ends ``estop``.
+    estop_wait_s: float = 120.0
+    #: The battery's median over ``battery_window_s`` below this ends the mission ``battery_low``, before
+    #: the controller switches itself off at its ShutdownVoltage. None: the controller's LowBattery alarm
+    #: (CONFIG), :data:`DEFAULT_LOW_BATTERY_V` without one.
+    min_battery_v: float | None = None
+    battery_window_s: float = 3.0
+    #: A scan of fewer beams than this is a garbled stream's fragment, not a sweep: dropped (every scanner
+    #: we drive gives 181 or more over its field).
+    min_scan_beams: int = 90
+    #: SIPs further apart than this (s) mean the host was away (frozen, swapped out): said in the report.
+    host_gap_s: float = 0.5
 
 
 @dataclass
@@ -111,7 +137,9 @@ class CycleInfo:
 class MissionResult:
     """How the mission ended, with the figures the report needs."""
 
-    outcome: str  # "reached", "unconfirmed", "unreachable", "timeout", "interrupted", "laser_failed", "link_lost"
+    #: "reached", "unconfirmed", "unreachable", "timeout", "interrupted", "laser_failed", "link_lost", "estop"
+    #: or "battery_low"
+    outcome: str
     reason: str
     duration_s: float
     distance_m: float
@@ -128,6 +156,10 @@ class MissionResult:
     localisation: LocalisationHealth | None = None
     #: The last arrival check made (None if the estimate never came within the arrival radius).
     arrival: ArrivalCheck | None = None
+    #: Faults met and ridden out, in order: (mission time s, what happened).
+    incidents: list[tuple[float, str]] = field(default_factory=list)
+    #: Clock time (s) of the first SIP: mission time 0.
+    started_at: float = 0.0
 
     @property
     def success(self) -> bool:
@@ -171,6 +203,118 @@ class _Arrival:
             return decision
         goal = np.asarray(cfg.goal, dtype=float)
         return Decision(Outcome.WAYPOINT, waypoint=goal, target=goal, reason="closing in on the goal")
+
+
+class _FaultWatch:
+    """The faults a mission stands still for, rides out, or ends on: a stalled or unplugged scanner, a
+    stale scan, the e-stop button, a failing battery, a host that was away. Each is said once in
+    :attr:`MissionResult.incidents` when it starts and when it ends."""
+
+    def __init__(self, config: MissionConfig, robot: P3dxRobot, incidents: list[tuple[float, str]]) -> None:
+        self.config, self.robot, self.incidents = config, robot, incidents
+        low = robot.config.low_battery_dv / 10.0 if robot.config is not None and robot.config.low_battery_dv else 0.0
+        self.min_battery_v = config.min_battery_v if config.min_battery_v is not None else (low or DEFAULT_LOW_BATTERY_V)
+        self._battery: deque[tuple[float, float]] = deque()
+        self.laser_down: tuple[float, str] | None = None  # (since, why)
+        self._next_laser_try = -math.inf
+        self._estop_since: float | None = None
+        self._stale_since: float | None = None
+        self._last_stamp: float | None = None
+        self._reconnects, self._resets = robot.reconnects, robot.controller_resets
+        self._garbled = 0
+        self._scan_period: float | None = None  # typical seconds between scans, learnt as they come
+        self._last_arrival: float | None = None
+
+    def note(self, t: float, what: str) -> None:
+        self.incidents.append((round(t, 2), what))
+        log.warning("%.1f s: %s", t, what)
+
+    # ------------------------------------------------------------------ per SIP
+    def on_state(self, t: float, state: RobotState) -> tuple[str, str] | None:
+        """Watch the SIP; an ending (outcome, reason) for an e-stop held too long or a failing battery."""
+        gap = state.stamp - self._last_stamp if self._last_stamp is not None else 0.0
+        if self.robot.reconnects != self._reconnects:
+            self._reconnects = self.robot.reconnects
+            self.note(t, f"link to the robot lost for {gap:.1f} s; reconnected")
+        elif gap > self.config.host_gap_s:
+            self.note(t, f"no cycle for {gap:.1f} s (the host was away); caught up on the newest SIP")
+        if self.robot.controller_resets != self._resets:
+            self._resets = self.robot.controller_resets
+            self.note(t, "the controller was reset meanwhile: odometry re-anchored, the map pose kept")
+        self._last_stamp = state.stamp
+        if state.estop and self._estop_since is None:
+            self._estop_since = t
+            self.note(t, "e-stop pressed: waiting for its release")
+        elif not state.estop and self._estop_since is not None:
+            self.note(t, f"e-stop released after {t - self._estop_since:.1f} s: motors on again")
+            self._estop_since = None
+            self.robot.enable_motors(True)
+        if self._estop_since is not None and t - self._estop_since > self.config.estop_wait_s:
+            return "estop", f"the e-stop was held for more than {self.config.estop_wait_s:.0f} s"
+        if state.battery_v > NO_BATTERY_READING_V:
+            self._battery.append((state.stamp, state.battery_v))
+            while self._battery and state.stamp - self._battery[0][0] > self.config.battery_window_s:
+                self._battery.popleft()
+            volts = float(np.median([v for _, v in self._battery]))
+            if volts < self.min_battery_v and state.stamp - self._battery[0][0] >= 0.5 * self.config.battery_window_s:
+                return "battery_low", f"battery at {volts:.1f} V, below {self.min_battery_v:.1f} V"
+        return None
+
+    @property
+    def estopped(self) -> bool:
+        return self._estop_since is not None
+
+    # ------------------------------------------------------------------ the scanner
+    def poll(self, laser: LaserClient, t: float) -> Scan | None:
+        """The laser's newest scan, or None; a stalled or unplugged scanner is reopened every
+        ``laser_retry_s`` (each attempt inside :meth:`LaserClient.poll`)."""
+        if self.laser_down is not None and t < self._next_laser_try:
+            return None
+        try:
+            scan = laser.poll()
+        except ScannerStalled as exc:
+            if self.laser_down is None:
+                self.laser_down = (t, str(exc))
+                self.note(t, f"laser lost ({exc}): stopped, reopening it")
+            self._next_laser_try = t + self.config.laser_retry_s
+            return None
+        if scan is not None and scan.ranges.size < self.config.min_scan_beams:
+            self._garbled += 1
+            if self._garbled == 1:
+                self.note(t, f"a scan of {scan.ranges.size} beams, not a whole sweep (a garbled stream): dropped")
+            return None
+        if scan is not None:
+            self._garbled = 0
+            if self.laser_down is not None:
+                self.note(t, f"laser streaming again after {t - self.laser_down[0]:.1f} s")
+                self.laser_down = None
+            if self._last_arrival is not None and t > self._last_arrival:
+                gap = t - self._last_arrival
+                self._scan_period = gap if self._scan_period is None else self._scan_period + 0.1 * (gap - self._scan_period)
+            self._last_arrival = t
+        return scan
+
+    def laser_ending(self, t: float) -> tuple[str, str] | None:
+        if self.laser_down is not None and t - self.laser_down[0] > self.config.laser_recover_s:
+            return "laser_failed", (f"the laser stopped and was not back within {self.config.laser_recover_s:.0f} s: "
+                                    f"{self.laser_down[1]}")
+        return None
+
+    def stale(self, t: float) -> bool:
+        """Has no new scan come for too long to drive on (since mission time ``t``)? By arrival, not by
+        stamp: a scanner's latency (an LMS200 at 9600 baud sends a scan 0.4 s after taking it) is its
+        own, a gap in its stream is a fault. Said once per stale spell."""
+        if self.laser_down is not None:
+            return True
+        since = t - self._last_arrival if self._last_arrival is not None else 0.0
+        limit = max(self.config.scan_max_age_s, 3.0 * (self._scan_period or 0.0))
+        old = since > limit
+        if old and self._stale_since is None:
+            self._stale_since = t
+            self.note(t, f"no new scan for {since:.1f} s: stopped until one comes")
+        elif not old:
+            self._stale_since = None
+        return old
 
 
 class Mission:
@@ -229,30 +373,52 @@ class Mission:
         self.localiser.on_state(start_state)
         robot.enable_motors(True)
         t0 = start_state.stamp
-        rec = MissionResult("timeout", f"not reached within {cfg.time_limit_s:.0f} s", 0.0, 0.0, 0, math.inf)
+        rec = MissionResult("timeout", f"not reached within {cfg.time_limit_s:.0f} s", 0.0, 0.0, 0, math.inf,
+                            started_at=t0)
         scan: Scan | None = None
         prev_action = np.zeros(2)
         last_xy = (0.0, 0.0)
         in_contact = False
         arrival = _Arrival(self.localiser, cfg)
+        watch = _FaultWatch(cfg, robot, rec.incidents)
+        holding = False
         try:
             while True:
                 state = robot.read_state()
                 wall0 = time.perf_counter()
                 device0 = self._device_seconds()
-                rec.duration_s = state.stamp - t0
                 self.localiser.on_state(state)
-                new = self.laser.poll()
+                for state in robot.take_backlog():  # a late host: every SIP's odometry, then act on the newest
+                    self.localiser.on_state(state)
+                rec.duration_s = state.stamp - t0
+                ending = watch.on_state(rec.duration_s, state)
+                new = watch.poll(self.laser, rec.duration_s)
                 if new is not None:
                     scan = new
                     self.localiser.match_scan(scan)
                 pose = self.localiser.pose
-                if scan is None:
-                    if rec.duration_s > cfg.first_scan_timeout_s:
-                        rec.outcome, rec.reason = "laser_failed", f"no scan from the laser in {cfg.first_scan_timeout_s:.0f} s"
+                if scan is None and rec.duration_s > cfg.first_scan_timeout_s and watch.laser_down is None:
+                    ending = "laser_failed", f"no scan from the laser in {cfg.first_scan_timeout_s:.0f} s"
+                ending = ending or watch.laser_ending(rec.duration_s)
+                if ending is not None:
+                    rec.outcome, rec.reason = ending
+                    break
+                if scan is None or watch.estopped or watch.stale(rec.duration_s):
+                    # Nothing fresh to drive on, or the button is down: stand still. A robot gone blind
+                    # brakes at once (ESTOP), not down the SETA ramp: what is ahead is no longer known.
+                    if scan is not None and not holding and not watch.estopped:
+                        robot.estop()
+                    else:
+                        robot.stop()
+                    holding = True
+                    prev_action = np.zeros(2)
+                    self._hold(rec, state, scan, pose, wall0, device0, last_xy, in_contact)
+                    last_xy, in_contact = (pose[0], pose[1]), state.stalled or state.bumped
+                    if self._stop_requested:
+                        rec.outcome, rec.reason = "interrupted", "stop requested"
                         break
-                    robot.stop()
                     continue
+                holding = False
                 decision, select_due = None, False
                 if new is not None:
                     if self.memory is None:
@@ -269,7 +435,11 @@ class Mission:
                     if decision is not None:
                         self.last_decision = decision
                     select_due = decision is None
-                action = self._action(scan, pose, prev_action)
+                try:
+                    action = self._action(scan, pose, prev_action)
+                except PolicyError as exc:  # a scan the policy's state cannot be made from: stand still
+                    watch.note(rec.duration_s, f"the policy cannot use this scan ({exc}): stopped")
+                    action = (0.0, 0.0)
                 command, event = self.supervisor.filter(state.stamp, action, state, scan, pose, self._movers(scan, pose))
                 if event is not None and event.rule == HARD_STOP:
                     robot.estop()
@@ -308,6 +478,20 @@ class Mission:
             except Exception as exc:  # the link may be why we are here; close() tries the stop again
                 log.warning("could not stop the robot: %s", exc)
         return rec
+
+    def _hold(self, rec: MissionResult, state: RobotState, scan: Scan | None, pose: Pose2, wall0: float,
+              device0: float, last_xy: tuple[float, float], in_contact: bool) -> None:
+        """A cycle standing still (no fresh scan, the e-stop down): recorded and logged like any other."""
+        compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
+        rec.cycle_compute_s.append(compute)
+        rec.cycle_total_s.append(compute)
+        rec.trajectory.append((state.stamp, *pose))
+        rec.distance_m += math.hypot(pose[0] - last_xy[0], pose[1] - last_xy[1])
+        if (state.stalled or state.bumped) and not in_contact:
+            rec.contacts += 1
+        if self.on_cycle is not None:
+            self.on_cycle(CycleInfo(state.stamp, state, scan, False, pose, None, (0.0, 0.0), (0.0, 0.0), None,
+                                    compute, compute, rec.distance_m, rec.duration_s))
 
     def _movers(self, scan: Scan, pose: Pose2) -> np.ndarray:
         """Which returns of ``scan`` (its valid beams) come from something moving, a person walking, for

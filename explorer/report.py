@@ -208,6 +208,10 @@ def _num(v: Any, fmt: str) -> str:
     return "n/a" if v is None else format(v, fmt)
 
 
+#: Incidents (faults ridden out) printed at the end of a run; the rest are in summary.json.
+MAX_INCIDENT_LINES = 8
+
+
 def summary_text(summary: Mapping[str, Any]) -> str:
     """The few lines the CLI prints at the end of a run."""
     ct = summary.get("cycle_time") or {}
@@ -233,6 +237,15 @@ def summary_text(summary: Mapping[str, Any]) -> str:
     loc = summary.get("localisation")
     if isinstance(loc, Mapping):
         lines += _localisation_lines(loc)
+    incidents = list(summary.get("incidents") or ())
+    for t, what in incidents[:MAX_INCIDENT_LINES]:
+        lines.append(f"  at {t:.1f} s: {what}")
+    if len(incidents) > MAX_INCIDENT_LINES:
+        lines.append(f"  ... and {len(incidents) - MAX_INCIDENT_LINES} more incidents (summary.json)")
+    if summary.get("bag_truncated"):
+        at = summary.get("bag_truncated_at_s")
+        lines.append(f"  WARNING: the bag stops at {_num(at, '.1f')} s: {summary['bag_truncated']}; "
+                     "run p3dx-bag-recover on it if it will not open")
     return "\n".join(lines)
 
 
@@ -282,13 +295,24 @@ def write_report(report_dir: str | Path, record: RunRecord, grid: Any = None) ->
         summary_json.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         summary_txt = out / "summary.txt"
         summary_txt.write_text(text + "\n", encoding="utf-8")
-        occ = _as_map(grid)
-        map_yaml = map_pgm = None
+    except OSError as exc:
+        raise ConfigError(f"{out}: cannot write the report ({exc.strerror or exc})") from None
+    # The map and the plot are the large files, written after the summary: on a full disk the summary
+    # (what happened, and that the bag is truncated) is what must get through.
+    occ = _as_map(grid)
+    map_yaml = map_pgm = png = None
+    try:
         if occ is not None:
             map_yaml, map_pgm = save_map(out / "map", occ)
         png = _plot(out / "report.png", record, occ, summary)
     except OSError as exc:
-        raise ConfigError(f"{out}: cannot write the report ({exc.strerror or exc})") from None
+        why = f"the map and plot were not all written ({exc.strerror or exc})"
+        log.error("%s: %s", out, why)
+        text += f"\n  WARNING: {why}"
+        try:
+            summary_json.write_text(json.dumps({**summary, "report_incomplete": why}, indent=2) + "\n", encoding="utf-8")
+        except OSError:
+            pass  # the summary written above stands
     return ReportFiles(out, summary_json, summary_txt, text, png, map_yaml, map_pgm)
 
 

@@ -52,6 +52,7 @@ def lockstep_scanner(kind: str, site: Site, clock: FakeClock, noise: float = 0.0
 
 @app.command()
 def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="Serve the robot on this TCP port (8101 is the simulator convention)."),
+          bind: str = typer.Option("127.0.0.1", "--bind", help="With --tcp: the address to listen on (loopback unless told; 0.0.0.0 for every interface)."),
           use_pty: bool = typer.Option(False, "--pty", help="Serve the robot on a new pseudo-terminal and print its path."),
           link: Path | None = typer.Option(None, "--link", help="With --pty: also create this symlink to the robot's pty."),
           world: str = typer.Option("default", "--world", help="'default', 'procedural:SEED', a bundled map (simple_rooms, cave, autolab, hospital_section, hospital_narrow), or a map_server .yaml file."),
@@ -82,7 +83,8 @@ def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="
         site = Site(the_world, config)
         lock = threading.Lock()
         servers: list[PtyServer | TcpServer] = [
-            PtyServer(site.robot, link, lock=lock) if use_pty else TcpServer(site.robot, port=tcp or 0, lock=lock)]
+            PtyServer(site.robot, link, lock=lock) if use_pty
+            else TcpServer(site.robot, port=tcp or 0, host=bind, lock=lock)]
         if laser is not None:
             servers.append(PtyServer(laser_device(laser, site, laser_noise, laser_dropout, seed), laser_link, lock=lock))
         stop = threading.Event()

@@ -156,7 +156,10 @@ class TcpServer(_Server):
     def __init__(self, emulator: ArcosEmulator, port: int = 8101, host: str = "127.0.0.1", *,
                  lock: threading.Lock | None = None) -> None:
         super().__init__(emulator, lock)
-        self._listener = socket.create_server((host, port))
+        try:
+            self._listener = socket.create_server((host, port))
+        except OSError as exc:  # in use, not an address of this machine, no permission
+            raise LinkError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
         self._listener.settimeout(_POLL_S * 5)
         self.host, self.port = self._listener.getsockname()[:2]
         self.url = f"tcp://{self.host}:{self.port}"

@@ -71,6 +71,24 @@ def test_bad_input_is_one_line(tmp_path: Path, args: list[str], needle: str) -> 
     assert len(lines) == 1 and lines[0].startswith("p3dx-explore: error:") and needle in lines[0], proc.stderr
 
 
+@pytest.mark.parametrize("toml, needle", [
+    ("vmax = 5.0", "--vmax"),  # outside the policy's range
+    ("min_battery = 3.0", "--min-battery"),  # no 12 V lead-acid battery reads that
+    ("estop_wait = -1", "--estop-wait"),
+    ('goal = "north"', "--goal"),
+    ("goal = [1.0, 2.0", "not valid TOML"),
+    ("speed = 0.3", "unknown option"),
+])
+def test_a_config_file_value_out_of_its_range_is_one_line(tmp_path: Path, toml: str, needle: str) -> None:
+    config = tmp_path / "run.toml"
+    config.write_text(toml + "\n")
+    proc = subprocess.run([*CLI, "--emulator", "--config", str(config), "--report", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=60)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1 and len(lines) == 1 and needle in lines[0], proc.stderr
+    assert not (tmp_path / "run" / "summary.json").exists()  # refused before the robot moved
+
+
 def test_scanner_that_never_answers_fails_clearly_and_leaves_the_robot_stopped(tmp_path: Path) -> None:
     import os
     import pty
