@@ -31,6 +31,31 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def parse_card(text: str, card_file: Path) -> dict:
+    """A model card's JSON, checked against the state contract (pure: ``card_file`` only names it).
+
+    :raises PolicyError: not a JSON object, or a field of the wrong kind, or one the contract disagrees with.
+    """
+    try:
+        card = json.loads(text)
+    except ValueError as exc:
+        raise PolicyError(f"model card {card_file} is not valid JSON ({exc})") from None
+    if not isinstance(card, dict):
+        raise PolicyError(f"model card {card_file} is not valid JSON (not a JSON object)")
+    if not isinstance(card.get("sha256", ""), str):
+        raise PolicyError(f"model card {card_file}: sha256 must be a string")
+    state_dim = card.get("state_dim", contract.STATE_DIM)
+    if state_dim != contract.STATE_DIM or isinstance(state_dim, bool):
+        raise PolicyError(f"model card {card_file} declares state_dim {state_dim!r}, the contract has {contract.STATE_DIM}")
+    for key, value in (("v_max_m_s", contract.V_MAX_M_S), ("w_max_rad_s", contract.W_MAX_RAD_S)):
+        if key not in card:
+            continue
+        given = card[key]
+        if isinstance(given, bool) or not isinstance(given, (int, float)) or abs(float(given) - value) > 1e-9:
+            raise PolicyError(f"model card {card_file} has {key} {given!r}, the contract has {value}")
+    return card
+
+
 class OnnxPolicy:
     """The deterministic actor: state(s) -> (v m/s, w rad/s).
 
@@ -49,11 +74,10 @@ class OnnxPolicy:
         if not card_file.is_file():
             raise PolicyError(f"model card {card_file} for {path.name} is missing")
         try:
-            card = json.loads(card_file.read_text(encoding="utf-8"))
-            if not isinstance(card, dict):
-                raise ValueError("not a JSON object")
+            text = card_file.read_text(encoding="utf-8")
         except (OSError, ValueError) as exc:
-            raise PolicyError(f"model card {card_file} is not valid JSON ({exc})") from None
+            raise PolicyError(f"model card {card_file} cannot be read ({exc})") from None
+        card = parse_card(text, card_file)
         if verify_sha256:
             want, got = str(card.get("sha256", "")), _sha256(path)
             if want != got:
@@ -72,14 +96,9 @@ class OnnxPolicy:
         width = inputs[0].shape[-1] if inputs and inputs[0].shape else None
         if len(inputs) != 1 or width != contract.STATE_DIM:
             raise PolicyError(f"policy model {path} takes {width} inputs, the state contract has {contract.STATE_DIM}")
-        if card.get("state_dim", contract.STATE_DIM) != contract.STATE_DIM:
-            raise PolicyError(f"model card {card_file} declares state_dim {card.get('state_dim')}, the contract has {contract.STATE_DIM}")
         out_width = outputs[0].shape[-1] if outputs and outputs[0].shape else None
         if out_width != 2:
             raise PolicyError(f"policy model {path} outputs {out_width} values, expected (v, w)")
-        for key, value in (("v_max_m_s", contract.V_MAX_M_S), ("w_max_rad_s", contract.W_MAX_RAD_S)):
-            if key in card and abs(float(card[key]) - value) > 1e-9:
-                raise PolicyError(f"model card {card_file} has {key} {card[key]}, the contract has {value}")
         self.path, self.card_path, self.card = path, card_file, card
         self._input = inputs[0].name
         self._buf = np.zeros((1, contract.STATE_DIM), dtype=np.float32)

@@ -116,6 +116,49 @@ class OccupancyMap:
         return (c[..., 0] >= 0) & (c[..., 0] < h) & (c[..., 1] >= 0) & (c[..., 1] < w)
 
 
+@dataclass(frozen=True)
+class MapMetadata:
+    """A map_server YAML's fields, checked."""
+
+    image: str
+    resolution: float
+    origin: tuple[float, float, float]
+    negate: bool
+    occupied_thresh: float
+    free_thresh: float
+    mode: str
+
+
+def parse_map_yaml(text: str, path: Path) -> MapMetadata:
+    """The fields of a map_server YAML (pure: ``path`` only names the file in messages).
+
+    :raises ConfigError: malformed, a key missing, a value of the wrong kind or out of range.
+    """
+    fields = _parse_flat_yaml(text, path)
+    missing = [k for k in _REQUIRED_KEYS if k not in fields]
+    if missing:
+        raise ConfigError(f"{path}: map YAML lacks {', '.join(missing)}")
+    image = _as_str(fields["image"], "image", path)
+    resolution = _as_float(fields["resolution"], "resolution", path)
+    origin = fields["origin"]
+    if not isinstance(origin, list) or len(origin) != 3:
+        raise ConfigError(f"{path}: origin must be a list [x, y, yaw]")
+    origin_xyz = tuple(_as_float(v, "origin", path) for v in origin)
+    if not all(math.isfinite(v) for v in origin_xyz):
+        raise ConfigError(f"{path}: origin must be finite")
+    negate = _as_bool(fields["negate"], path)
+    occ_th = _as_float(fields["occupied_thresh"], "occupied_thresh", path)
+    free_th = _as_float(fields["free_thresh"], "free_thresh", path)
+    mode = _as_str(fields.get("mode", "trinary"), "mode", path)
+    if mode not in _MODES:
+        raise ConfigError(f"{path}: mode must be one of {', '.join(_MODES)}, got {mode!r}")
+    if not 0.0 <= free_th <= occ_th <= 1.0:
+        raise ConfigError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1")
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise ConfigError(f"{path}: resolution must be positive")
+    return MapMetadata(image, resolution, origin_xyz, negate, occ_th, free_th, mode)  # type: ignore[arg-type]
+
+
 def load_map(yaml_path: str | Path) -> OccupancyMap:
     """Load a map_server map.
 
@@ -127,32 +170,12 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read map YAML ({exc})") from None
-    fields = _parse_flat_yaml(text, path)
-    missing = [k for k in _REQUIRED_KEYS if k not in fields]
-    if missing:
-        raise ConfigError(f"{path}: map YAML lacks {', '.join(missing)}")
-
-    image = _as_str(fields["image"], "image", path)
-    resolution = _as_float(fields["resolution"], "resolution", path)
-    origin = fields["origin"]
-    if not isinstance(origin, list) or len(origin) != 3:
-        raise ConfigError(f"{path}: origin must be a list [x, y, yaw]")
-    origin_xyz = tuple(_as_float(v, "origin", path) for v in origin)
-    negate = _as_bool(fields["negate"], path)
-    occ_th = _as_float(fields["occupied_thresh"], "occupied_thresh", path)
-    free_th = _as_float(fields["free_thresh"], "free_thresh", path)
-    mode = _as_str(fields.get("mode", "trinary"), "mode", path)
-    if mode not in _MODES:
-        raise ConfigError(f"{path}: mode must be one of {', '.join(_MODES)}, got {mode!r}")
-    if not 0.0 <= free_th <= occ_th <= 1.0:
-        raise ConfigError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1")
-    if not (math.isfinite(resolution) and resolution > 0):
-        raise ConfigError(f"{path}: resolution must be positive")
-
-    image_path = Path(image) if Path(image).is_absolute() else path.parent / image
+    meta = parse_map_yaml(text, path)
+    image_path = Path(meta.image) if Path(meta.image).is_absolute() else path.parent / meta.image
     pixels = read_pgm(image_path)
-    grid = _pixels_to_occupancy(pixels, negate=negate, occ_th=occ_th, free_th=free_th, mode=mode)
-    return OccupancyMap(np.flipud(grid), resolution, origin_xyz)  # type: ignore[arg-type]
+    grid = _pixels_to_occupancy(pixels, negate=meta.negate, occ_th=meta.occupied_thresh, free_th=meta.free_thresh,
+                                mode=meta.mode)
+    return OccupancyMap(np.flipud(grid), meta.resolution, meta.origin)
 
 
 def save_map(stem_path: str | Path, occupancy_map: OccupancyMap) -> tuple[Path, Path]:
@@ -196,6 +219,11 @@ def read_pgm(path: Path) -> np.ndarray:
         data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read map image ({exc.strerror or exc})") from None
+    return decode_pgm(data, path)
+
+
+def decode_pgm(data: bytes, path: Path) -> np.ndarray:
+    """:func:`read_pgm` on bytes already read (pure: ``path`` only names the file in messages)."""
     magic = data[:2]
     if magic not in (b"P5", b"P2"):
         raise ConfigError(f"{path}: not a PGM image (magic {magic!r}; only P5 and P2 are supported)")
