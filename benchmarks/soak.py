@@ -1,0 +1,135 @@
+"""The soak: hours of robot time in lockstep, mission after mission in one process, across the dev and the
+generalisation worlds, each mission with a fault of the matrix at random (or none), through the very path
+``p3dx-explore`` takes (bag, report, signal handlers).
+
+Run: ``python benchmarks/soak.py [--hours 4] [--seed 0] [--out benchmarks/results/soak.json]``.
+
+Per 10 minutes of robot time it records the process's resident memory and the control path's cycle-time
+percentiles; per mission its world, task, fault, the outcome and reason its report states, collisions,
+wrong commands executed, robot and wall seconds. A mission that takes more than ``--hang-s`` wall seconds
+is stopped by an alarm and counted as a hang. Prints the summary JSON; writes everything to ``--out``.
+
+Goals (issue: reliability): resident memory grows by at most 50 MB after the first window (warm-up:
+numba's kernels, onnxruntime, the first worlds loaded); cycle-time percentiles flat across windows; no
+mission hangs; every mission ends with an outcome in its report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from explorer.fault_campaign import FAULT_CLASSES, FaultClass, run_fault
+
+#: Robot seconds a window spans.
+WINDOW_S = 600.0
+#: The fault classes a soak draws from: the whole matrix, and no fault at all as often as any one of them.
+NO_FAULT = FaultClass("no fault", "none")
+
+
+def rss_mb() -> float:
+    """Resident memory of this process now (Linux /proc), MB."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+class _Hang(Exception):
+    pass
+
+
+def _alarm(_signum, _frame):  # type: ignore[no-untyped-def]
+    raise _Hang()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hours", type=float, default=4.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hang-s", type=int, default=300, help="wall seconds after which a mission counts as hung")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/soak.json"))
+    args = ap.parse_args()
+    from explorer.campaign import discover, load_world
+    from explorer.policy.onnx_policy import OnnxPolicy
+
+    rng = np.random.default_rng(args.seed)
+    worlds, _ = discover(["dev", "gen"])
+    cache: dict = {}
+    policy = OnnxPolicy()
+    classes = [NO_FAULT, *FAULT_CLASSES]
+    robot_s, wall0 = 0.0, time.perf_counter()
+    windows: list[dict] = []
+    cycles: list[float] = []
+    missions: list[dict] = []
+    signal.signal(signal.SIGALRM, _alarm)
+    next_window = WINDOW_S
+    while robot_s < args.hours * 3600.0:
+        entry = worlds[int(rng.integers(len(worlds)))]
+        if (entry.source, entry.name) not in cache:
+            cache[(entry.source, entry.name)] = load_world(entry.source, entry.name)
+        world, tasks = cache[(entry.source, entry.name)]
+        task = {**tasks[int(rng.integers(len(tasks)))], "world": entry.name}
+        fault = classes[int(rng.integers(len(classes)))]
+        seed = int(rng.integers(1 << 30))
+        t0 = time.perf_counter()
+        signal.alarm(args.hang_s)
+        try:
+            record = run_fault(fault, world, task, seed, policy=policy, time_limit_s=600.0, keep_cycles=True)
+        except _Hang:
+            record = {"fault": fault.name, "outcome": "hung", "reason": f"more than {args.hang_s} s wall",
+                      "mission_s": 0.0, "cycle_ms": [], "collisions": 0, "wrong_commands": 0}
+        except Exception as exc:  # a crash is a finding, recorded; the soak goes on
+            record = {"fault": fault.name, "outcome": "crashed", "reason": f"{type(exc).__name__}: {exc}",
+                      "mission_s": 0.0, "cycle_ms": [], "collisions": 0, "wrong_commands": 0}
+        finally:
+            signal.alarm(0)
+        cycles += record.pop("cycle_ms") or []
+        record.update(world=entry.name, task=task["id"], wall_s=round(time.perf_counter() - t0, 1),
+                      robot_start_s=round(robot_s, 1))
+        record.pop("incidents", None)
+        missions.append(record)
+        robot_s += record.get("mission_s") or 0.0
+        if robot_s >= next_window:
+            ms = np.array(cycles) if cycles else np.zeros(1)
+            windows.append({"robot_h": round(robot_s / 3600.0, 3), "wall_s": round(time.perf_counter() - wall0, 1),
+                            "missions": len(missions), "rss_mb": round(rss_mb(), 1), "cycles": len(cycles),
+                            "cycle_median_ms": round(float(np.median(ms)), 3),
+                            "cycle_p99_ms": round(float(np.percentile(ms, 99)), 3),
+                            "cycle_max_ms": round(float(ms.max()), 3)})
+            print(json.dumps(windows[-1]), file=sys.stderr, flush=True)
+            cycles = []
+            while next_window <= robot_s:
+                next_window += WINDOW_S
+    after = [w["rss_mb"] for w in windows[1:]] or [w["rss_mb"] for w in windows]
+    p99 = [w["cycle_p99_ms"] for w in windows]
+    med = [w["cycle_median_ms"] for w in windows]
+    outcomes = Counter(m["outcome"] for m in missions)
+    summary = {
+        "robot_hours": round(robot_s / 3600.0, 2), "wall_s": round(time.perf_counter() - wall0, 1),
+        "missions": len(missions), "outcomes": dict(outcomes),
+        "hung": outcomes.get("hung", 0), "crashed": outcomes.get("crashed", 0),
+        "without_outcome": sum(1 for m in missions if not m.get("outcome")),
+        "collisions": sum(m.get("collisions") or 0 for m in missions),
+        "wrong_commands": sum(m.get("wrong_commands") or 0 for m in missions),
+        "rss_mb_first_window": windows[0]["rss_mb"] if windows else None,
+        "rss_mb_growth_after_warmup": round(max(after) - after[0], 1) if after else None,
+        "cycle_median_ms_windows": [min(med), max(med)] if med else None,
+        "cycle_p99_ms_windows": [min(p99), max(p99)] if p99 else None,
+        "faults_drawn": dict(Counter(m["fault"] for m in missions)),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"summary": summary, "windows": windows, "missions": missions}, indent=1) + "\n",
+                        encoding="utf-8")
+    print(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()
