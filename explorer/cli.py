@@ -4,7 +4,8 @@ On the robot: ``p3dx-explore --port /dev/ttyUSB0 --laser rplidar:/dev/ttyUSB1 --
 In MobileSim or AMRISim: ``p3dx-explore --port tcp://127.0.0.1:8101 --laser sim --goal 12 -3`` (the laser
 and the simulator's true pose come on the robot link).
 Dry run: ``p3dx-explore --emulator`` (an embedded world and goal), or with ``--world`` and ``--goal``.
-The goal is in metres in the frame of the robot's pose at start (x ahead, y to the left).
+On a robot or a simulator the goal is in metres in the frame of the robot's pose at start (x ahead, y to
+the left). In the emulator it is in the world's frame, the frame of ``--start`` and of the map.
 Everything is logged to a ROS 2 bag and summarised in a run report.
 """
 
@@ -74,6 +75,14 @@ def _load_config(ctx: typer.Context, path: Path | None) -> Path | None:
     ctx.default_map = {**(ctx.default_map or {}), **values}
     return path
 
+def _list_worlds(value: bool) -> None:
+    if value:
+        from p3dx_driver.sim.world_spec import world_listing
+
+        typer.echo(world_listing())
+        raise typer.Exit(0)
+
+
 #: The laser a dry run emulates unless told otherwise.
 EMULATED_LASER = "rplidar"
 #: Range the emulated scanner's truth is cast to (m): an RPLIDAR A1's 12 m.
@@ -106,7 +115,7 @@ class _SimulatorTruth:
 
 
 @app.command()
-def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m) in the robot's frame at start."),
+def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m). On a robot: in the frame of its pose at start (x ahead, y left). With --emulator: in the world's frame, as --start."),
             port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
             laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, lms200:/dev/ttyUSB1, ..., or sim: MobileSim/AMRISim's laser on the robot link."),
             emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
@@ -126,6 +135,8 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
             report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
             verbose: bool = typer.Option(False, "--verbose", "-v"),
+            list_worlds: bool = typer.Option(False, "--list-worlds", is_eager=True, callback=_list_worlds,
+                                             help="List the bundled worlds (--world NAME) and exit."),
             config: Path | None = typer.Option(None, "--config", is_eager=True, callback=_load_config,
                                                help="TOML file of option defaults (keys as the options, with underscores).")) -> None:
     """Reach GOAL, then stop, disable the motors, save the map and write the report."""
@@ -152,10 +163,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             raise ConfigError("--realtime only applies to --emulator")
         servers: list = []
         if emulator:
-            robot, scanner, site, goal, servers = _emulated(world, start, goal, laser, realtime, laser_noise, laser_dropout)
+            robot, scanner, site, goal, goal_world, servers = _emulated(world, start, goal, laser, realtime, laser_noise,
+                                                                        laser_dropout)
         else:
             if goal is None:
                 raise ConfigError("--goal X Y is required on a real robot")
+            goal_world = None
             assert port is not None and laser is not None
             site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax,
                                                   laser_override=SIM_LASER_MOUNT if laser == SIM_LASER else None)
@@ -172,7 +185,7 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                     result = _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
                                   MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
                                                 time_limit_s=time_limit, estop_wait_s=estop_wait,
-                                                min_battery_v=min_battery), site)
+                                                min_battery_v=min_battery), site, goal_world=goal_world)
         finally:  # the emulator's servers outlive the robot's close, so its stop sequence reaches them
             for server in servers:
                 server.stop()
@@ -182,8 +195,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
 
 def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,
               laser: str | None, realtime: bool, noise: float, dropout: float):  # type: ignore[no-untyped-def]
-    """The emulated robot and scanner in a world, in lockstep or served on ptys in real time; the goal
-    defaults to the embedded one."""
+    """The emulated robot and scanner in a world, in lockstep or served on ptys in real time, and the goal in
+    the mission's frame (the start pose) and the world's. ``goal`` is in the world's frame, as ``start``;
+    it defaults to the embedded one.
+
+    :raises ConfigError: the start or the goal lies outside the world's map.
+    """
     import threading
 
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
@@ -196,8 +213,14 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     world = load_world(world_spec)
     pose = start or default_start(world)
     site = Site(world, EmulatorConfig(start_pose=pose))
-    if goal is None:
-        goal = between(pose, (*default_goal(world, pose), 0.0))[:2]
+    goal_world = goal if goal is not None else default_goal(world, pose)
+    m = world.static_map
+    x0, y0 = m.origin[0], m.origin[1]
+    x1, y1 = x0 + m.shape[1] * m.resolution, y0 + m.shape[0] * m.resolution
+    for what, (x, y) in (("start", pose[:2]), ("goal", goal_world)):
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            raise ConfigError(f"{what} ({x:g}, {y:g}) is outside the world's map ({x0:g}..{x1:g}, {y0:g}..{y1:g} m)")
+    goal = between(pose, (*goal_world, 0.0))[:2]  # the mission's frame: the start pose
     kind = (laser or EMULATED_LASER).split(":", 1)[0]
     on_robot_link = kind == SIM_LASER
     if not on_robot_link:
@@ -216,12 +239,12 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
             for server in servers:
                 server.stop()
             raise
-        return robot, scanner, site, goal, servers
+        return robot, scanner, site, goal, goal_world, servers
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock), laser_override=SIM_LASER_MOUNT if on_robot_link else None)
     robot.handshake()
     scanner = SimLaserClient(robot) if on_robot_link else lockstep_scanner(kind, site, clock, noise, dropout)
-    return robot, scanner, site, goal, []
+    return robot, scanner, site, goal, goal_world, []
 
 
 def _emulator_truth(site) -> _Truth:  # type: ignore[no-untyped-def]
@@ -243,8 +266,12 @@ def _simulator_truth(robot: P3dxRobot) -> _Truth | None:
 
 
 def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
-         bag_format: str, config: MissionConfig, site=None) -> MissionResult:  # type: ignore[no-untyped-def]
-    """The mission with its bag, live line and report; its result (the caller sets the exit code)."""
+         bag_format: str, config: MissionConfig, site=None,  # type: ignore[no-untyped-def]
+         goal_world: tuple[float, float] | None = None) -> MissionResult:
+    """The mission with its bag, live line and report; its result (the caller sets the exit code).
+
+    ``goal`` is in the mission's frame (the start pose, the bag's ``map``); ``goal_world`` the same goal in
+    the emulated world's frame, when there is one."""
     interactive = sys.stdout.isatty()
     # Flushed by the run's own clock: wall time on a robot, robot time in lockstep (so an emulated run's
     # bag is cut into the same chunks however fast the machine runs it).
@@ -305,7 +332,9 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
     truth_xy = truth_in_map(truth.source.ground_truth, start_truth) if truth is not None else None
     collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in truth.source.collision_events] \
         if truth is not None else []
-    extra = {"goal_map_frame": list(goal), "bag": str(bag_path), "strategy": config.strategy,
+    extra = {"goal_frame": "map: the robot's pose at start (x ahead, y left); the bag's map frame",
+             "goal_map_frame": list(goal), "goal_world_frame": None if goal_world is None else list(goal_world),
+             "bag": str(bag_path), "strategy": config.strategy,
              "incidents": [list(i) for i in result.incidents], "bag_truncated": logger.truncated,
              "controller_resets": robot.controller_resets}
     if logger.truncated is not None:  # mission time of the bag's last message, and what it left out
@@ -326,7 +355,14 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
                                                          truth_knows_contacts=truth is None or truth.collisions_known),
                          grid=mission.grid)
     typer.echo(("\n" if interactive else "") + files.text)
+    typer.echo(where_files_went(files, bag_path))
     return result
+
+
+def where_files_went(files, bag_path: Path) -> str:  # type: ignore[no-untyped-def]
+    """The closing lines of a run: where its report, summary and bag are."""
+    written = [p.name for p in (files.summary_txt, files.summary_json, files.png, files.map_yaml) if p is not None]
+    return f"report: {files.directory}/ ({', '.join(written)})\nbag:    {bag_path}"
 
 
 def main() -> None:

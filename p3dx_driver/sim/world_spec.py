@@ -26,6 +26,21 @@ def bundled_world_names() -> list[str]:
     return sorted(p.stem for p in BUNDLED_WORLDS.glob("*.yaml"))
 
 
+def world_listing() -> str:
+    """One line per bundled map (``--list-worlds``): its name, size and how many tasks ship with it."""
+    import json
+
+    lines = []
+    for name in bundled_world_names():
+        m = load_map(BUNDLED_WORLDS / f"{name}.yaml")
+        h, w = m.shape
+        tasks = BUNDLED_WORLDS / f"{name}.tasks.json"
+        n = len(json.loads(tasks.read_text(encoding="utf-8")).get("tasks", [])) if tasks.is_file() else 0
+        lines.append(f"{name:18s} {w * m.resolution:5.1f} m x {h * m.resolution:5.1f} m, {n} tasks")
+    lines.append("default            the embedded procedural office; procedural:SEED for another")
+    return "\n".join(lines)
+
+
 def load_world(spec: str) -> World:
     """The world ``spec`` names.
 

@@ -21,6 +21,8 @@ def test_dry_run_reaches_the_embedded_goal_and_logs_everything(tmp_path: Path) -
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] is True
     assert summary["collisions_source"] == "ground_truth"
+    assert summary["goal_frame"].startswith("map") and len(summary["goal_world_frame"]) == 2  # both frames
+    assert f"report: {tmp_path}/" in proc.stdout and f"bag:    {tmp_path / 'bag'}" in proc.stdout
     with AnyReader([tmp_path / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
         assert {"/scan", "/odom", "/tf", "/tf_static", "/cmd_vel", "/map", "/goal_pose", "/ground_truth/odom"} <= topics
@@ -54,6 +56,19 @@ def test_ctrl_c_stops_the_robot_and_finalises_the_bag(tmp_path: Path) -> None:
         assert reader.message_count > 0
 
 
+def test_a_run_writes_nothing_outside_its_run_directory(tmp_path: Path) -> None:
+    """The default run directory (runs/<timestamp> under the working directory) holds the report and the
+    bag; nothing else appears in the working directory."""
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = subprocess.run([*CLI, "--emulator", "--world", "simple_rooms"], cwd=work, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert [p.name for p in work.iterdir()] == ["runs"]
+    (run,) = (work / "runs").iterdir()
+    assert {p.name for p in run.iterdir()} <= {"summary.json", "summary.txt", "report.png", "map.yaml", "map.pgm", "bag"}
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--emulator", "--goal", "1", "nan"], "finite"),
     (["--emulator", "--model", "/nonexistent.onnx"], "missing"),
@@ -63,6 +78,7 @@ def test_ctrl_c_stops_the_robot_and_finalises_the_bag(tmp_path: Path) -> None:
     (["--emulator", "--goal", "1"], "--goal"),  # command-line mistakes: one line too
     (["--emulator", "--config", "/nonexistent.toml"], "cannot read"),
     (["--emulator", "--vmax", "3"], "--vmax"),
+    (["--emulator", "--world", "simple_rooms", "--goal", "100", "0"], "outside the world's map"),
 ])
 def test_bad_input_is_one_line(tmp_path: Path, args: list[str], needle: str) -> None:
     proc = subprocess.run([*CLI, *args, "--report", str(tmp_path)], capture_output=True, text=True, timeout=60)
@@ -118,7 +134,7 @@ def test_goal_in_a_closed_room_ends_unreachable(tmp_path: Path) -> None:
     grid[:, 80] = OCCUPIED  # a wall with no door: the right third is sealed off
     yaml_path, _ = save_map(tmp_path / "sealed", OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
     config = tmp_path / "run.toml"
-    config.write_text(f'world = "{yaml_path}"\nstart = [1.0, 2.0, 0.0]\ngoal = [4.5, 0.0]\ntime_limit = 600\n')
+    config.write_text(f'world = "{yaml_path}"\nstart = [1.0, 2.0, 0.0]\ngoal = [5.5, 2.0]\ntime_limit = 600\n')
     proc = subprocess.run([*CLI, "--emulator", "--config", str(config), "--report", str(tmp_path / "run")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2, proc.stderr

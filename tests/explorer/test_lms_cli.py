@@ -13,7 +13,7 @@ CLI = [sys.executable, "-m", "explorer.cli"]
 
 
 def test_a_dry_run_with_the_lms200_reaches_its_goal(tmp_path: Path) -> None:
-    proc = subprocess.run([*CLI, "--emulator", "--laser", "lms200", "--world", "simple_rooms", "--goal", "6", "2",
+    proc = subprocess.run([*CLI, "--emulator", "--laser", "lms200", "--world", "simple_rooms", "--goal", "-0.875", "-2.825",
                            "--time-limit", "120", "--report", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())

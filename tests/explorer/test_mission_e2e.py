@@ -38,7 +38,8 @@ WORLD_W, WORLD_H = 8.0, 6.0
 MOUTH_X, BACK_X = 2.5, 5.0
 ARM_LO, ARM_HI = 1.9, 4.1
 WALL = 0.1
-#: World start pose (facing +x, straight into the mouth) and the goal in the start frame (x ahead, y left).
+#: World start pose (facing +x, straight into the mouth) and the goal in the start frame (x ahead, y left);
+#: the command line takes the goal in the world's frame (:func:`_goal_world`).
 START = (1.0, 3.0, 0.0)
 GOAL = (6.0, 0.0)
 ROBOT_CLEARANCE_M = 0.3
@@ -169,7 +170,7 @@ def trap_run(trap_yaml: Path,
              tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
     """One lockstep run of the shipped model in the trap world, the real CLI as a subprocess."""
     run = tmp_path_factory.mktemp("trap_run") / "run"
-    cmd = [*CLI, "--emulator", "--world", str(trap_yaml), "--start", *map(str, START), "--goal", *map(str, GOAL),
+    cmd = [*CLI, "--emulator", "--world", str(trap_yaml), "--start", *map(str, START), "--goal", *map(str, _goal_world()),
            "--report", str(run), "--time-limit", "120"]
     return run, subprocess.run(cmd, capture_output=True, text=True, timeout=300)
 
@@ -226,7 +227,7 @@ def _run_and_kill(trap_yaml: Path, run: Path, bag: Path, storage: Path, fmt: str
     """Start a realtime run, wait (polling the file) for its periodic flushes, SIGKILL it; the kill's wall
     time in ns (the bag's clock in a realtime run: the first stamp is mapped to the wall time)."""
     cmd = [*CLI, "--emulator", "--realtime", "--world", str(trap_yaml), "--start", *map(str, START), "--goal",
-           *map(str, GOAL), "--report", str(run), "--bag", str(bag), "--bag-format", fmt, "--time-limit", "60"]
+           *map(str, _goal_world()), "--report", str(run), "--bag", str(bag), "--bag-format", fmt, "--time-limit", "60"]
     log_path = run.with_name(run.name + ".stderr")
     with log_path.open("w") as log:  # a file, not a pipe: a chatty child can never block on a full pipe
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
@@ -316,7 +317,7 @@ def test_default_ros1_bag_of_a_run_opens_and_is_recoverable(trap_yaml: Path, tmp
 
     run = tmp_path / "run"
     proc = subprocess.run([*CLI, "--emulator", "--world", str(trap_yaml), "--start", *map(str, START), "--goal",
-                           *map(str, GOAL), "--report", str(run), "--bag-format", "ros1", "--time-limit", "120"],
+                           *map(str, _goal_world()), "--report", str(run), "--bag-format", "ros1", "--time-limit", "120"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     bag = Path(json.loads((run / "summary.json").read_text())["bag"])

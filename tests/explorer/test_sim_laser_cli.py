@@ -26,7 +26,7 @@ def scans_and_truth(bag: Path) -> tuple[list[int], int]:
 
 
 def test_a_dry_run_on_the_robot_links_laser_reaches_its_goal(tmp_path: Path) -> None:
-    proc = subprocess.run([*CLI, "--emulator", "--laser", "sim", "--world", "simple_rooms", "--goal", "6", "2",
+    proc = subprocess.run([*CLI, "--emulator", "--laser", "sim", "--world", "simple_rooms", "--goal", "-0.875", "-2.825",
                            "--time-limit", "120", "--report", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -64,8 +64,8 @@ def test_a_robot_whose_link_carries_no_laser_is_told_in_one_line(tmp_path: Path)
 
 
 def test_a_real_time_dry_run_stops_the_robot_before_its_servers_go(tmp_path: Path) -> None:
-    proc = subprocess.run([*CLI, "--emulator", "--realtime", "--laser", "sim", "--world", "simple_rooms", "--goal", "3",
-                           "0", "--time-limit", "60", "--report", str(tmp_path)], capture_output=True, text=True,
+    proc = subprocess.run([*CLI, "--emulator", "--realtime", "--laser", "sim", "--world", "simple_rooms", "--goal", "-3.875",
+                           "-4.825", "--time-limit", "60", "--report", str(tmp_path)], capture_output=True, text=True,
                           timeout=180)
     assert proc.returncode == 0, proc.stderr
     assert "could not send the stop sequence" not in proc.stderr  # the pty was still served at close
