@@ -64,6 +64,8 @@ class LaserClient(ABC):
         self._awaiting_first = False  # no data yet since start()/recover(): the startup grace applies
         self.auto_recover = auto_recover
         self.connected = False
+        #: The scanner's identity in one line, once :meth:`connect` has asked (model, firmware, serial).
+        self.identity = ""
         #: True between :meth:`start` and :meth:`stop` (stays True while stalled: we still want data).
         self.streaming = False
         #: True after a stall until a :meth:`recover` succeeds.

@@ -81,6 +81,7 @@ class SimLaserClient(LaserClient):
         """Nothing to ask before the stream: the robot's handshake has identified the simulator."""
         if not self.robot.connected:
             raise LaserError(f"the robot on {self.url} is not connected; no simulated laser to read")
+        self.identity = "the simulator's laser on the robot link (an LMS200's 180 deg)"
 
     def _start_stream(self, timeout: float) -> None:
         if not self._listening:

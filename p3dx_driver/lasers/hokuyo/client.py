@@ -92,8 +92,9 @@ class HokuyoClient(LaserClient):
         if self.model is not None and not params.model.upper().startswith(MODEL_PREFIXES[self.model]):
             raise LaserError(f"{self.url} is a Hokuyo {params.model}, not the {self.model} that was named")
         self.params = params
-        log.info("Hokuyo %s (%s, serial %s) on %s", params.model, self.version.get("FIRM", "?"),
-                 self.version.get("SERI", "?"), self.url)
+        self.identity = (f"Hokuyo {params.model} (firmware {self.version.get('FIRM', '?')}, serial "
+                         f"{self.version.get('SERI', '?')})")
+        log.info("%s on %s", self.identity, self.url)
 
     def _no_answer(self, what: str) -> str:
         if self._received:

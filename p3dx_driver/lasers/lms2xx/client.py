@@ -82,6 +82,7 @@ class Lms2xxClient(LaserClient):
             self.link.write(lms.set_mode(lms.MODE_ON_REQUEST))  # a stream left running would drown replies
             self._flush(max_s=0.2)
             if self._command(lms.request_status(), lms.REPLY_STATUS) is not None:
+                self.identity = f"SICK LMS2xx (answers at {rate} baud)"
                 log.info("SICK LMS2xx on %s answers at %d baud", self.url, rate)
                 return
         self._set_host_baud(current)

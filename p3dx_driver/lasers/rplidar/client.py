@@ -114,7 +114,8 @@ class RplidarClient(LaserClient):
         self.health = health
         self.sample_rate = self._query(rp.Request(rp.Command.GET_SAMPLERATE), rp.SampleRate, OPTIONAL_QUERY_S)
         fw = f"{info.firmware_major}.{info.firmware_minor:02d}"
-        log.info("RPLIDAR %s (firmware %s, hardware %d) on %s", info.model_name, fw, info.hardware, self.url)
+        self.identity = f"RPLIDAR {info.model_name} (firmware {fw}, hardware {info.hardware})"
+        log.info("%s on %s", self.identity, self.url)
 
     def _no_answer(self, what: str) -> str:
         if self._received:
