@@ -115,7 +115,10 @@ class _SimulatorTruth:
 
 
 @app.command()
-def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m). On a robot: in the frame of its pose at start (x ahead, y left). With --emulator: in the world's frame, as --start."),
+def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help="Goal X Y (m); repeat it for a route. On a robot: in the frame of its pose at start (x ahead, y left). With --emulator: in the world's frame, as --start."),
+            more_goals: list[str] | None = typer.Option(None, "--more-goal", hidden=True, help="The second and later --goal (set by main())."),
+            route: Path | None = typer.Option(None, "--route", help="A YAML route: goals: [[x, y], ...] (and return_home: true), after any --goal."),
+            return_home: bool = typer.Option(False, "--return-home", help="Go back to the start pose after the last goal."),
             port: str | None = typer.Option(None, "--port", help="The robot: serial device, tcp://HOST:PORT or lockstep://."),
             laser: str | None = typer.Option(None, "--laser", help="The scanner: rplidar:/dev/ttyUSB1, hokuyo:/dev/ttyACM0, lms200:/dev/ttyUSB1, ..., or sim: MobileSim/AMRISim's laser on the robot link."),
             emulator: bool = typer.Option(False, "--emulator", help="Dry run against the emulated robot and scanner (lockstep)."),
@@ -150,8 +153,16 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             raise ConfigError(f"--strategy must be idle or nf, not {strategy!r}")
         if bag_format not in ("mcap", "ros1"):
             raise ConfigError(f"--bag-format must be mcap or ros1, not {bag_format!r}")
-        if goal is not None and not all(math.isfinite(g) for g in goal):
-            raise ConfigError(f"goal {goal} is not a pair of finite numbers")
+        goals = ([goal] if goal is not None else []) + [_pair(g) for g in more_goals or ()]
+        if route is not None:
+            from explorer.route import load_route
+
+            planned = load_route(route)
+            goals += list(planned.goals)
+            return_home = return_home or planned.return_home
+        for g in goals:
+            if not all(math.isfinite(v) for v in g):
+                raise ConfigError(f"goal {g} is not a pair of finite numbers")
         from explorer.policy.onnx_policy import OnnxPolicy
         from p3dx_driver.odometry.scan_match import compile_kernels
 
@@ -163,12 +174,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             raise ConfigError("--realtime only applies to --emulator")
         servers: list = []
         if emulator:
-            robot, scanner, site, goal, goal_world, servers = _emulated(world, start, goal, laser, realtime, laser_noise,
-                                                                        laser_dropout)
+            robot, scanner, site, goals, goals_world, servers = _emulated(world, start, goals, return_home, laser,
+                                                                          realtime, laser_noise, laser_dropout)
         else:
-            if goal is None:
+            if not goals:
                 raise ConfigError("--goal X Y is required on a real robot")
-            goal_world = None
+            goals, goals_world = goals + ([(0.0, 0.0)] if return_home else []), None
             assert port is not None and laser is not None
             site, robot = None, P3dxRobot.connect(port, max_vel_m_s=vmax,
                                                   laser_override=SIM_LASER_MOUNT if laser == SIM_LASER else None)
@@ -182,10 +193,11 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                     truth = _emulator_truth(site) if site is not None else \
                         _simulator_truth(robot) if laser == SIM_LASER else None
                     default_bag = run_dir / ("bag.bag" if bag_format == "ros1" else "bag")
-                    result = _run(robot, scanner, policy, truth, goal, run_dir, bag or default_bag, bag_format,
-                                  MissionConfig(goal=goal, strategy=strategy, vmax=vmax, goal_tolerance=goal_tolerance,
-                                                time_limit_s=time_limit, estop_wait_s=estop_wait,
-                                                min_battery_v=min_battery), site, goal_world=goal_world)
+                    result = _run(robot, scanner, policy, truth, goals, run_dir, bag or default_bag, bag_format,
+                                  MissionConfig(goal=goals[0], strategy=strategy, vmax=vmax,
+                                                goal_tolerance=goal_tolerance, time_limit_s=time_limit,
+                                                estop_wait_s=estop_wait, min_battery_v=min_battery), site,
+                                  goals_world=goals_world)
         finally:  # the emulator's servers outlive the robot's close, so its stop sequence reaches them
             for server in servers:
                 server.stop()
@@ -193,13 +205,22 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             raise SystemExit(2)
 
 
-def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: tuple[float, float] | None,
-              laser: str | None, realtime: bool, noise: float, dropout: float):  # type: ignore[no-untyped-def]
-    """The emulated robot and scanner in a world, in lockstep or served on ptys in real time, and the goal in
-    the mission's frame (the start pose) and the world's. ``goal`` is in the world's frame, as ``start``;
-    it defaults to the embedded one.
+def _pair(text: str) -> tuple[float, float]:
+    """A repeated ``--goal``'s two numbers, as :func:`main` passes them on. :raises ConfigError: not numbers."""
+    try:
+        x, y = text.split()
+        return float(x), float(y)
+    except ValueError:
+        raise ConfigError(f"--goal takes two numbers X Y, got {text!r}") from None
 
-    :raises ConfigError: the start or the goal lies outside the world's map.
+
+def _emulated(world_spec: str, start: tuple[float, float, float] | None, goals: list[tuple[float, float]],
+              return_home: bool, laser: str | None, realtime: bool, noise: float, dropout: float):  # type: ignore[no-untyped-def]
+    """The emulated robot and scanner in a world, in lockstep or served on ptys in real time, and the goals in
+    the mission's frame (the start pose) and the world's. ``goals`` are in the world's frame, as ``start``;
+    none means the embedded goal; ``return_home`` adds the start.
+
+    :raises ConfigError: the start or a goal lies outside the world's map.
     """
     import threading
 
@@ -213,14 +234,15 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
     world = load_world(world_spec)
     pose = start or default_start(world)
     site = Site(world, EmulatorConfig(start_pose=pose))
-    goal_world = goal if goal is not None else default_goal(world, pose)
+    goals_world = list(goals) or [default_goal(world, pose)]
+    goals_world += [(float(pose[0]), float(pose[1]))] if return_home else []
     m = world.static_map
     x0, y0 = m.origin[0], m.origin[1]
     x1, y1 = x0 + m.shape[1] * m.resolution, y0 + m.shape[0] * m.resolution
-    for what, (x, y) in (("start", pose[:2]), ("goal", goal_world)):
+    for what, (x, y) in (("start", pose[:2]), *(("goal", g) for g in goals_world)):
         if not (x0 <= x <= x1 and y0 <= y <= y1):
             raise ConfigError(f"{what} ({x:g}, {y:g}) is outside the world's map ({x0:g}..{x1:g}, {y0:g}..{y1:g} m)")
-    goal = between(pose, (*goal_world, 0.0))[:2]  # the mission's frame: the start pose
+    goals_map = [between(pose, (*g, 0.0))[:2] for g in goals_world]  # the mission's frame: the start pose
     kind = (laser or EMULATED_LASER).split(":", 1)[0]
     on_robot_link = kind == SIM_LASER
     if not on_robot_link:
@@ -239,12 +261,12 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goal: t
             for server in servers:
                 server.stop()
             raise
-        return robot, scanner, site, goal, goal_world, servers
+        return robot, scanner, site, goals_map, goals_world, servers
     clock = FakeClock()
     robot = P3dxRobot(LockstepLink(site.robot, clock), laser_override=SIM_LASER_MOUNT if on_robot_link else None)
     robot.handshake()
     scanner = SimLaserClient(robot) if on_robot_link else lockstep_scanner(kind, site, clock, noise, dropout)
-    return robot, scanner, site, goal, goal_world, []
+    return robot, scanner, site, goals_map, goals_world, []
 
 
 def _emulator_truth(site) -> _Truth:  # type: ignore[no-untyped-def]
@@ -265,13 +287,17 @@ def _simulator_truth(robot: P3dxRobot) -> _Truth | None:
     return _Truth(_SimulatorTruth(robot.sim_truth), (first.x, first.y, first.yaw), collisions_known=False)
 
 
-def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
+def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
          bag_format: str, config: MissionConfig, site=None,  # type: ignore[no-untyped-def]
-         goal_world: tuple[float, float] | None = None) -> MissionResult:
-    """The mission with its bag, live line and report; its result (the caller sets the exit code).
+         goals_world: list[tuple[float, float]] | None = None) -> MissionResult:
+    """The mission, one leg per goal, with its bag, live line and report; the route's result (the caller sets
+    the exit code; see :mod:`explorer.route`).
 
-    ``goal`` is in the mission's frame (the start pose, the bag's ``map``); ``goal_world`` the same goal in
-    the emulated world's frame, when there is one."""
+    ``goals`` are in the mission's frame (the start pose, the bag's ``map``); ``goals_world`` the same goals
+    in the emulated world's frame, when there is one."""
+    from explorer.route import combine, goes_on, leg_rows
+
+    goal = goals[0]
     interactive = sys.stdout.isatty()
     # Flushed by the run's own clock: wall time on a robot, robot time in lockstep (so an emulated run's
     # bag is cut into the same chunks however fast the machine runs it).
@@ -304,6 +330,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
             logger.nodes(c.stamp, open_nodes=m.open, visited=m.visited, deleted=m.deleted, target=m.target)
         if truth_feed is not None:  # the emulator's truth is in its world; the bag's map frame is the start frame
             truth_feed.poses()
+        goal = mission.goal
         line = (f"to goal {math.hypot(goal[0] - c.pose[0], goal[1] - c.pose[1]):6.2f} m | travelled {c.distance_m:6.2f} m"
                 f" | {c.elapsed_s:6.1f} s | waypoint "
                 + ("-" if d is None or d.waypoint is None else f"({d.waypoint[0]:.1f}, {d.waypoint[1]:.1f})"))
@@ -318,8 +345,15 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
     try:
         assert robot.params is not None
         logger.static_tf(robot.clock.now(), mission.mount, sonar_poses=robot.params.sonar_poses)
-        logger.goal(robot.clock.now(), goal)
-        result = mission.run()
+        legs = []
+        for k, goal in enumerate(goals):
+            if len(goals) > 1:
+                typer.echo(f"goal {k + 1} of {len(goals)}: ({goal[0]:.2f}, {goal[1]:.2f}) m in the start frame")
+            logger.goal(robot.clock.now(), goal)
+            legs.append(mission.run(goal))
+            if not goes_on(legs[-1]) or mission.stop_requested:
+                break
+        result = combine(legs)
         if robot.connected and not robot.lost:  # else there is no one to tell: the watchdog has stopped it
             robot.enable_motors(False)
         logger.map(robot.clock.now(), mission.grid)
@@ -332,11 +366,17 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
     truth_xy = truth_in_map(truth.source.ground_truth, start_truth) if truth is not None else None
     collisions = [between(start_truth, (e.x, e.y, 0.0))[:2] for e in truth.source.collision_events] \
         if truth is not None else []
+    last = len(legs) - 1
     extra = {"goal_frame": "map: the robot's pose at start (x ahead, y left); the bag's map frame",
-             "goal_map_frame": list(goal), "goal_world_frame": None if goal_world is None else list(goal_world),
+             "goal_map_frame": list(goals[last]),
+             "goal_world_frame": None if goals_world is None else list(goals_world[last]),
              "bag": str(bag_path), "strategy": config.strategy,
              "incidents": [list(i) for i in result.incidents], "bag_truncated": logger.truncated,
              "controller_resets": robot.controller_resets}
+    if len(goals) > 1:
+        extra["legs"] = leg_rows(legs, goals) + [{"leg": k + 1, "goal": list(g), "outcome": "not started"}
+                                                 for k, g in enumerate(goals) if k > last]
+        extra["goals_world_frame"] = None if goals_world is None else [list(g) for g in goals_world]
     if logger.truncated is not None:  # mission time of the bag's last message, and what it left out
         last = logger.last_stamp_s
         extra["bag_truncated_at_s"] = None if last is None else round(last - result.started_at, 2)
@@ -350,7 +390,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goal, run_dir:
     if result.arrival is not None:
         extra["arrival_check"] = {"confident": result.arrival.confident, "reason": result.arrival.reason,
                                   "std_toward_goal_m": round(result.arrival.std_toward_goal_m, 4)}
-    files = write_report(run_dir, RunRecord.from_mission(result, goal, memory=mission.memory, truth=truth_xy,
+    files = write_report(run_dir, RunRecord.from_mission(result, goals[last], memory=mission.memory, truth=truth_xy,
                                                          collision_points=collisions, extra=extra,
                                                          truth_knows_contacts=truth is None or truth.collisions_known),
                          grid=mission.grid)
@@ -366,7 +406,25 @@ def where_files_went(files, bag_path: Path) -> str:  # type: ignore[no-untyped-d
 
 
 def main() -> None:
+    sys.argv[1:] = _repeated_goals(sys.argv[1:])
     run_app(app, "p3dx-explore")
+
+
+def _repeated_goals(argv: list[str]) -> list[str]:
+    """``--goal X Y`` given again: typer takes one pair per option, so the second and later pairs travel as
+    the hidden ``--more-goal "X Y"``, in order. A ``--goal`` without two values is left for typer to refuse."""
+    out, seen, i = [], False, 0
+    while i < len(argv):
+        if argv[i] == "--goal" and i + 2 < len(argv):
+            if seen:
+                out += ["--more-goal", f"{argv[i + 1]} {argv[i + 2]}"]
+            else:
+                out += argv[i:i + 3]
+            seen, i = True, i + 3
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
 
 
 if __name__ == "__main__":

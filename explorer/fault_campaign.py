@@ -317,7 +317,7 @@ def run_fault(fault: FaultClass, world, task: dict, seed: int, *, time_limit_s: 
     with _file_size_limit(bag_limit_bytes if fault.kind == "disk_full" else None), \
             contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
         with robot, scanner:
-            result = cli._run(robot, scanner, policy or OnnxPolicy(), cli._emulator_truth(site), goal, run_dir,
+            result = cli._run(robot, scanner, policy or OnnxPolicy(), cli._emulator_truth(site), [goal], run_dir,
                               run_dir / "bag", "mcap", MissionConfig(goal=goal, time_limit_s=time_limit_s), site)
     end = clock.now()
     site.robot.advance(end + AFTER_S)  # the robot lives on after the host has let it go: does it stop?

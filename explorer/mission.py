@@ -179,14 +179,14 @@ class _Arrival:
     the whole radius instead of its rim.
     """
 
-    def __init__(self, localiser: Localiser, config: MissionConfig) -> None:
-        self.localiser, self.config = localiser, config
+    def __init__(self, localiser: Localiser, config: MissionConfig, goal: tuple[float, float]) -> None:
+        self.localiser, self.config, self.goal = localiser, config, goal
         self._confirming_since: float | None = None
         self._best: tuple[float, float] | None = None  # (closest estimate distance, when it was reached)
 
     def judge(self, rec: MissionResult, decision: Decision, pose: Pose2) -> Decision:
-        cfg, now = self.config, rec.duration_s
-        rec.arrival = check = self.localiser.arrival_check(cfg.goal)
+        cfg, now, goal_xy = self.config, rec.duration_s, self.goal
+        rec.arrival = check = self.localiser.arrival_check(goal_xy)
         if not check.confident:
             if self._confirming_since is None:
                 self._confirming_since = now
@@ -196,12 +196,12 @@ class _Arrival:
                                 reason=f"at the goal by the estimate, but the pose is not confident: {check.reason}")
             # Turn in place: every scan is matched again, and a turn shows walls the way ahead did not.
             return Decision(Outcome.SEARCHING, target=decision.target, reason="confirming arrival")
-        distance = math.hypot(cfg.goal[0] - pose[0], cfg.goal[1] - pose[1])
+        distance = math.hypot(goal_xy[0] - pose[0], goal_xy[1] - pose[1])
         if self._best is None or distance < self._best[0] - 0.05:
             self._best = (distance, now)
         if distance <= cfg.arrival_depth_m or now - self._best[1] >= cfg.settle_s:
             return decision
-        goal = np.asarray(cfg.goal, dtype=float)
+        goal = np.asarray(goal_xy, dtype=float)
         return Decision(Outcome.WAYPOINT, waypoint=goal, target=goal, reason="closing in on the goal")
 
 
@@ -341,6 +341,8 @@ class Mission:
         self.supervisor = SafetySupervisor(safety or SafetyParams(v_max=min(config.vmax, 0.5), footprint=footprint),
                                            laser_mount=self.mount)
         self.memory: NodeMemory | None = None
+        #: The goal of the leg under way.
+        self.goal: tuple[float, float] = tuple(config.goal)  # type: ignore[assignment]
         self.on_cycle = on_cycle
         self.last_decision: Decision | None = None
         self._aligning = 0.0  # the sign of the turn in place toward a waypoint behind, 0 when none
@@ -355,20 +357,32 @@ class Mission:
         nodes.compile_kernels()
         path.compile_kernels()
 
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop_requested
+
     def request_stop(self) -> None:
         """Ask the loop to end after the current cycle, or a reconnect in progress after its current
         attempt (signal handlers call this)."""
         self._stop_requested = True
         self.robot.cancel_reconnect()
 
-    def run(self) -> MissionResult:
-        """Drive until the goal is reached, found unreachable, the time runs out, or a stop is requested.
+    def run(self, goal: tuple[float, float] | None = None) -> MissionResult:
+        """Drive until the goal (``config.goal`` unless given) is reached, found unreachable, the time runs
+        out, or a stop is requested.
 
+        Called again with the next goal of a route, it goes on from where the robot stands with the map,
+        the localiser and the node memory as the last leg left them (:meth:`NodeMemory.new_leg`).
         The robot is stopped before this returns (when the link is lost for good, by its own watchdog); the
         caller closes the robot (which disables the motors).
         """
         cfg, robot = self.config, self.robot
-        self.laser.start()
+        goal = self.goal = tuple(cfg.goal if goal is None else goal)  # type: ignore[assignment]
+        if not self.laser.streaming:
+            self.laser.start()
+        if self.memory is not None:
+            self.memory.new_leg(goal)
+        self.last_decision, self._aligning = None, 0.0
         start_state = robot.read_state()
         self.localiser.on_state(start_state)
         robot.enable_motors(True)
@@ -377,9 +391,9 @@ class Mission:
                             started_at=t0)
         scan: Scan | None = None
         prev_action = np.zeros(2)
-        last_xy = (0.0, 0.0)
+        last_xy = self.localiser.pose[:2]  # where this leg starts: (0, 0) on the first
         in_contact = False
-        arrival = _Arrival(self.localiser, cfg)
+        arrival = _Arrival(self.localiser, cfg, goal)
         watch = _FaultWatch(cfg, robot, rec.incidents)
         holding = False
         try:
@@ -422,8 +436,8 @@ class Mission:
                 decision, select_due = None, False
                 if new is not None:
                     if self.memory is None:
-                        self.memory = NodeMemory.start(cfg.goal, pose)
-                    decision = observe(scan, pose, self.grid, self.memory, cfg.goal, self.step_params)
+                        self.memory = NodeMemory.start(goal, pose)
+                    decision = observe(scan, pose, self.grid, self.memory, goal, self.step_params)
                     if decision is not None and decision.outcome is Outcome.GOAL_REACHED:
                         decision = arrival.judge(rec, decision, pose)
                         if decision.outcome is Outcome.GOAL_REACHED:
@@ -451,7 +465,7 @@ class Mission:
                 self.localiser.maintain()
                 if select_due:
                     assert self.memory is not None
-                    decision = select(self.grid, self.memory, pose, cfg.goal, self.step_params)
+                    decision = select(self.grid, self.memory, pose, goal, self.step_params)
                     self.last_decision = decision
                 total = time.perf_counter() - wall0 - (self._device_seconds() - device0)
                 self._record(rec, state, scan, new is not None, pose, self.last_decision, command, compute, total,
@@ -539,7 +553,7 @@ class Mission:
             return (0.0, 0.0)
         if d.outcome is Outcome.SEARCHING:
             return (0.0, 0.3)
-        target = d.waypoint if d.waypoint is not None else self.config.goal
+        target = d.waypoint if d.waypoint is not None else self.goal
         cfg = self.config
         bearing = float(waypoint_in_robot_frame(np.asarray(pose), np.asarray(target, dtype=float))[1])
         if abs(bearing) > (cfg.align_below_rad if self._aligning else cfg.align_above_rad):

@@ -237,6 +237,11 @@ def summary_text(summary: Mapping[str, Any]) -> str:
     loc = summary.get("localisation")
     if isinstance(loc, Mapping):
         lines += _localisation_lines(loc)
+    for leg in summary.get("legs") or ():
+        g = leg.get("goal") or (math.nan, math.nan)
+        lines.append(f"  goal {leg['leg']}: ({g[0]:.2f}, {g[1]:.2f}) {leg['outcome']}"
+                     + (f" in {leg['time_s']:.1f} s, {leg['distance_m']:.1f} m" if "time_s" in leg else "")
+                     + (f" ({leg['reason']})" if leg.get("reason") and leg["outcome"] != "reached" else ""))
     incidents = list(summary.get("incidents") or ())
     for t, what in incidents[:MAX_INCIDENT_LINES]:
         lines.append(f"  at {t:.1f} s: {what}")

@@ -300,6 +300,16 @@ class NodeMemory:
         seed = np.array([[x + p.seed_ahead * np.cos(yaw), y + p.seed_ahead * np.sin(yaw)]])
         return cls(goal=np.asarray(goal, dtype=np.float64), params=p, open=seed, visited=np.array([[x, y]]))
 
+    def new_leg(self, goal: tuple[float, float]) -> None:
+        """The next goal of a route. What was learnt about the building stays (the open, visited and
+        deleted nodes, the parked ones, the frontiers reached); what was about the old goal and the target
+        chosen for it goes."""
+        self.goal = np.asarray(goal, dtype=np.float64)
+        self.goal_suspended, self.goal_signature, self.goal_near, self.goal_seen = False, None, False, False
+        self.target, self.target_is_goal, self.waypoint, self.path = None, False, None, None
+        self.since_selection, self.best_distance, self.stalled, self.progress_path = 0, float("inf"), 0, None
+        self.second_looks, self.unreachable_since = 0, None
+
     # ------------------------------------------------------------------ acceptance
     def add(self, points: np.ndarray) -> int:
         """Accept the POIs (K, 2) that respect the vicinity rules; returns how many were accepted.
