@@ -327,6 +327,11 @@ class BagLogger:
         self._sync_wanted = threading.Event()
         self._sync_stop = False
         self._sync_fd = -1
+        #: Called with ``(topic, ROS 2 type, bag time ns, CDR bytes)`` for every message, as it is written
+        #: (the live view: :class:`explorer.live.LiveView`); ROS 2 bags only.
+        self.sinks: list[Callable[[str, str, int, bytes], None]] = []
+        #: Wall seconds spent in the sinks.
+        self.sink_s = 0.0
         #: Why the bag stopped taking messages before :meth:`close` (a full disk, storage gone), or None.
         #: The bag then holds what was written before, and the mission goes on without it.
         self.truncated: str | None = None
@@ -652,17 +657,25 @@ class BagLogger:
 
     # ------------------------------------------------------------------ writing
     def _write(self, topic: str, t_ns: int, msg: Any) -> None:
-        if self.truncated is not None:
+        if self.truncated is not None and not self.sinks:
             self.dropped += 1
             return
-        if self._writer is None:
+        if self._writer is None and self.truncated is None:
             raise BagError(f"{self.path}: the bag is {'closed' if self._closed else 'not open'}")
         t0 = time.perf_counter()
-        conn = self._connections.get(topic)
         typename = TOPICS[topic]
+        data = self.ts.serialize_ros1(msg, typename) if self.ros1 else self.ts.serialize_cdr(msg, typename)
+        if self.sinks and not self.ros1:
+            t1 = time.perf_counter()
+            for sink in self.sinks:
+                sink(topic, typename, t_ns, data)
+            self.sink_s += time.perf_counter() - t1
+        if self.truncated is not None:  # the live view goes on after a full disk; the bag cannot
+            self.dropped += 1
+            return
+        conn = self._connections.get(topic)
         if conn is None:
             conn = self._connections[topic] = self._add_connection(topic, typename)
-        data = self.ts.serialize_ros1(msg, typename) if self.ros1 else self.ts.serialize_cdr(msg, typename)
         try:
             self._writer.write(conn, t_ns, data)
         except OSError as exc:  # disk full, storage removed: the mission goes on, the bag stops here

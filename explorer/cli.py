@@ -136,6 +136,7 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             min_battery: float | None = typer.Option(None, "--min-battery", min=10.0, max=14.0, help="End the run 'battery_low' below this battery voltage, V (default: the controller's LowBattery alarm, 11.5 V)."),
             bag: Path | None = typer.Option(None, "--bag", help="Bag path (default: REPORT/bag, or REPORT/bag.bag for ros1)."),
             bag_format: str = typer.Option("mcap", "--bag-format", help="mcap (ROS 2) or ros1."),
+            live: str | None = typer.Option(None, "--live", help="Serve the run live to Foxglove at [HOST:]PORT (e.g. 8765; HOST 127.0.0.1 unless given): the bag's topics, over the Foxglove WebSocket protocol."),
             report: Path | None = typer.Option(None, "--report", help="Report directory (default: runs/<timestamp>)."),
             verbose: bool = typer.Option(False, "--verbose", "-v"),
             list_worlds: bool = typer.Option(False, "--list-worlds", is_eager=True, callback=_list_worlds,
@@ -173,6 +174,15 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         if realtime and not emulator:
             raise ConfigError("--realtime only applies to --emulator")
         servers: list = []
+        view = None
+        if live is not None:  # before the robot moves: a port in use is one line and exit 1
+            from explorer.bag import make_typestore
+            from explorer.live import LiveView, parse_address
+
+            if bag_format != "mcap":
+                raise ConfigError("--live serves ROS 2 messages: use it with --bag-format mcap")
+            view = LiveView(*parse_address(live), make_typestore())
+            typer.echo(f"live view: {view.url} (Foxglove: Open connection, Foxglove WebSocket)")
         if emulator:
             robot, scanner, site, goals, goals_world, servers = _emulated(world, start, goals, return_home, laser,
                                                                           realtime, laser_noise, laser_dropout)
@@ -197,10 +207,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
                                   MissionConfig(goal=goals[0], strategy=strategy, vmax=vmax,
                                                 goal_tolerance=goal_tolerance, time_limit_s=time_limit,
                                                 estop_wait_s=estop_wait, min_battery_v=min_battery), site,
-                                  goals_world=goals_world)
+                                  goals_world=goals_world, live=view)
         finally:  # the emulator's servers outlive the robot's close, so its stop sequence reaches them
             for server in servers:
                 server.stop()
+            if view is not None:
+                view.close()
         if not result.success:
             raise SystemExit(2)
 
@@ -289,7 +301,7 @@ def _simulator_truth(robot: P3dxRobot) -> _Truth | None:
 
 def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir: Path, bag_path: Path,  # type: ignore[no-untyped-def]
          bag_format: str, config: MissionConfig, site=None,  # type: ignore[no-untyped-def]
-         goals_world: list[tuple[float, float]] | None = None) -> MissionResult:
+         goals_world: list[tuple[float, float]] | None = None, live=None) -> MissionResult:  # type: ignore[no-untyped-def]
     """The mission, one leg per goal, with its bag, live line and report; the route's result (the caller sets
     the exit code; see :mod:`explorer.route`).
 
@@ -302,6 +314,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
     # Flushed by the run's own clock: wall time on a robot, robot time in lockstep (so an emulated run's
     # bag is cut into the same chunks however fast the machine runs it).
     logger = BagLogger(bag_path, fmt=bag_format, wall_clock=robot.clock.now).open()  # type: ignore[arg-type]
+    if live is not None:
+        logger.sinks.append(live.publish)
     start_truth = truth.start if truth is not None else None
     truth_feed = GroundTruthFeed(logger, truth.source, truth.start) if truth is not None else None
 
@@ -322,6 +336,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
         logger.cycle_time(c.stamp, c.compute_s, c.total_s)
         d = mission.last_decision
         logger.waypoint(c.stamp, None if d is None or d.waypoint is None else tuple(d.waypoint), robot_xy=c.pose[:2])
+        if c.decision is not None and mission.memory is not None:  # a new choice: its path round the walls
+            logger.plan(c.stamp, mission.memory.path)
         if c.safety is not None:
             logger.safety(c.safety)
         if int(c.stamp * 10) % int(config.map_period_s * 10) == 0 and mission.memory is not None:
