@@ -9,9 +9,10 @@ percentiles; per mission its world, task, fault, the outcome and reason its repo
 wrong commands executed, robot and wall seconds. A mission that takes more than ``--hang-s`` wall seconds
 is stopped by an alarm and counted as a hang. Prints the summary JSON; writes everything to ``--out``.
 
-Goals (issue: reliability): resident memory grows by at most 50 MB after the first window (warm-up:
-numba's kernels, onnxruntime, the first worlds loaded); cycle-time percentiles flat across windows; no
-mission hangs; every mission ends with an outcome in its report.
+Goals (issue: reliability): resident memory grows by at most 50 MB after the first window (the warm-up
+before it: every world built, one mission for numba's kernels and onnxruntime); cycle-time percentiles
+flat across windows; no mission hangs; every mission ends with an outcome in its report. The cycle times
+are the machine's as much as the stack's: run it alone to read them.
 """
 
 from __future__ import annotations
@@ -62,8 +63,13 @@ def main() -> None:
 
     rng = np.random.default_rng(args.seed)
     worlds, _ = discover(["dev", "gen"])
-    cache: dict = {}
     policy = OnnxPolicy()
+    # Warm-up, before any window: every world built once (the harness's own cache, some 8 MB a world, is
+    # not the stack's memory), and one mission for numba's kernels and onnxruntime.
+    cache = {(w.source, w.name): load_world(w.source, w.name) for w in worlds}
+    warm_world, warm_tasks = cache[(worlds[0].source, worlds[0].name)]
+    run_fault(NO_FAULT, warm_world, {**warm_tasks[0], "world": worlds[0].name}, 0, policy=policy, time_limit_s=120.0)
+    rss_warm = rss_mb()
     classes = [NO_FAULT, *FAULT_CLASSES]
     robot_s, wall0 = 0.0, time.perf_counter()
     windows: list[dict] = []
@@ -73,8 +79,6 @@ def main() -> None:
     next_window = WINDOW_S
     while robot_s < args.hours * 3600.0:
         entry = worlds[int(rng.integers(len(worlds)))]
-        if (entry.source, entry.name) not in cache:
-            cache[(entry.source, entry.name)] = load_world(entry.source, entry.name)
         world, tasks = cache[(entry.source, entry.name)]
         task = {**tasks[int(rng.integers(len(tasks)))], "world": entry.name}
         fault = classes[int(rng.integers(len(classes)))]
@@ -119,6 +123,7 @@ def main() -> None:
         "without_outcome": sum(1 for m in missions if not m.get("outcome")),
         "collisions": sum(m.get("collisions") or 0 for m in missions),
         "wrong_commands": sum(m.get("wrong_commands") or 0 for m in missions),
+        "rss_mb_after_warmup": round(rss_warm, 1),
         "rss_mb_first_window": windows[0]["rss_mb"] if windows else None,
         "rss_mb_growth_after_warmup": round(max(after) - after[0], 1) if after else None,
         "cycle_median_ms_windows": [min(med), max(med)] if med else None,

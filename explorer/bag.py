@@ -135,6 +135,8 @@ int32 fault_flags
 bool moving
 uint8[] sonar_index
 uint16[] sonar_range_mm
+int32 odometry_epoch   # controller resets seen before this SIP: x, y, yaw of different epochs are not comparable
+float64 clock_s        # the stack's clock at this SIP, exactly as it was (header.stamp is rounded to ns)
 """,
     "p3dx_msgs/msg/SafetyEvent": """\
 # One override of the policy's action by the safety supervisor.
@@ -150,6 +152,7 @@ float64 command_w
 std_msgs/Header header
 float64 control   # SIP in to command out
 float64 total     # with the mapping and planning run after the command
+float64 scan_stamp  # the stamp of the scan this cycle took in, on the stack's clock (as clock_s); NaN for none
 """,
 }
 
@@ -478,8 +481,10 @@ class BagLogger:
                                                 min_range=SONAR_MIN_RANGE_M, max_range=SONAR_MAX_RANGE_M,
                                                 range=float(r.range_m)))
 
-    def scan(self, scan: Scan, *, frame: str = "laser") -> None:
-        """``/scan``: one sweep. Angles are taken as evenly spaced from the first to the last beam."""
+    def scan(self, scan: Scan, *, frame: str = "laser", received: float | None = None) -> None:
+        """``/scan``: one sweep. Angles are taken as evenly spaced from the first to the last beam.
+        ``header.stamp`` is the sweep's first beam; the log time is ``received`` (when the stack took the
+        scan in: the SIP of that cycle, as ROS logs a message when it arrives), or the stamp without it."""
         n = scan.ranges.size
         a0 = float(scan.angles[0]) if n else 0.0
         a1 = float(scan.angles[-1]) if n else 0.0
@@ -497,7 +502,7 @@ class BagLogger:
             range_min=float(scan.range_min), range_max=float(scan.range_max),
             ranges=np.ascontiguousarray(scan.ranges, dtype="<f4"),
             intensities=np.ascontiguousarray(scan.intensities, dtype="<f4"))
-        self._write("/scan", t, msg)
+        self._write("/scan", t if received is None else self.to_ns(received), msg)
 
     def odometry(self, stamp: float, odom_pose: Pose2, *, velocity: tuple[float, float] = (0.0, 0.0),
                  pose_covariance: Sequence[float] | None = None,
@@ -621,7 +626,8 @@ class BagLogger:
             digout=opt(sip.digout), battery_x10=opt(sip.battery_x10), charge_state=opt(sip.charge_state),
             rotvel_x10=opt(sip.rotvel_x10), fault_flags=opt(sip.fault_flags), moving=bool(sip.moving),
             sonar_index=np.ascontiguousarray(sonar[:, 0], dtype=np.uint8),
-            sonar_range_mm=np.ascontiguousarray(sonar[:, 1], dtype=np.uint16))
+            sonar_range_mm=np.ascontiguousarray(sonar[:, 1], dtype=np.uint16),
+            odometry_epoch=int(getattr(state, "odometry_epoch", 0)), clock_s=float(state.stamp))
         self._write("/p3dx/sip", t, msg)
 
     def safety(self, event: Any) -> None:
@@ -632,12 +638,14 @@ class BagLogger:
             policy_v=float(event.policy_action[0]), policy_w=float(event.policy_action[1]),
             command_v=float(event.command[0]), command_w=float(event.command[1])))
 
-    def cycle_time(self, stamp: float, control_s: float, total_s: float) -> None:
-        """``/explorer/cycle_time``: one cycle's compute, on the control path and in all."""
+    def cycle_time(self, stamp: float, control_s: float, total_s: float, scan_stamp: float | None = None) -> None:
+        """``/explorer/cycle_time``: one cycle's compute, on the control path and in all, and the stamp of
+        the scan it took in (what ``p3dx-replay`` needs to hand the same scan to the same cycle)."""
         t = self.to_ns(stamp)
+        scan_s = math.nan if scan_stamp is None else float(scan_stamp)
         self._write("/explorer/cycle_time", t, self._make(
             "p3dx_msgs/msg/CycleTime", header=self._header(t, "base_link"), control=float(control_s),
-            total=float(total_s)))
+            total=float(total_s), scan_stamp=scan_s))
 
     def ground_truth(self, sample: Any, *, frame: str = "map") -> None:
         """``/ground_truth/odom``: an emulator :class:`~p3dx_driver.emulator.arcos_robot.TruthSample`.

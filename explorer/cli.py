@@ -165,10 +165,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
             if not all(math.isfinite(v) for v in g):
                 raise ConfigError(f"goal {g} is not a pair of finite numbers")
         from explorer.policy.onnx_policy import OnnxPolicy
+        from explorer.mission import compile_kernels as compile_mission_kernels
         from p3dx_driver.odometry.scan_match import compile_kernels
 
         policy = OnnxPolicy(model) if model is not None else OnnxPolicy()
         compile_kernels()  # before the robot streams: not between its first SIP and the mission's start
+        compile_mission_kernels()
         run_dir = report or Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir.mkdir(parents=True, exist_ok=True)
         if realtime and not emulator:
@@ -319,12 +321,9 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
     start_truth = truth.start if truth is not None else None
     truth_feed = GroundTruthFeed(logger, truth.source, truth.start) if truth is not None else None
 
-    def on_cycle(c: CycleInfo) -> None:
-        logger.sip(c.state)
+    def on_cycle(c: CycleInfo) -> None:  # the SIPs go to the bag as the mission reads them (on_state)
         if c.state.sonar:
             logger.sonar(c.stamp, c.state.sonar)
-        if c.new_scan and c.scan is not None:
-            logger.scan(c.scan)
         loc = mission.localiser
         est = loc.estimate()
         if est is not None:
@@ -333,7 +332,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
             logger.fused_pose(est)
         logger.tf(c.stamp, loc.odom_pose, loc.map_to_odom)
         logger.cmd_vel(c.stamp, c.command, c.policy_action)
-        logger.cycle_time(c.stamp, c.compute_s, c.total_s)
+        logger.cycle_time(c.stamp, c.compute_s, c.total_s, c.scan.stamp if c.new_scan and c.scan is not None else None)
         d = mission.last_decision
         logger.waypoint(c.stamp, None if d is None or d.waypoint is None else tuple(d.waypoint), robot_xy=c.pose[:2])
         if c.decision is not None and mission.memory is not None:  # a new choice: its path round the walls
@@ -355,7 +354,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
         elif int(c.stamp * 10) % 50 == 0:
             typer.echo(line)
 
-    mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle)
+    mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle, on_state=logger.sip,
+                      on_scan=lambda scan, t: logger.scan(scan, received=t))
     # Ctrl-C, and a service manager's or a batch system's stop: end the mission, stop the robot, close the bag.
     previous = {sig: signal.signal(sig, lambda *_: mission.request_stop()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -394,8 +394,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
                                                  for k, g in enumerate(goals) if k > last]
         extra["goals_world_frame"] = None if goals_world is None else [list(g) for g in goals_world]
     if logger.truncated is not None:  # mission time of the bag's last message, and what it left out
-        last = logger.last_stamp_s
-        extra["bag_truncated_at_s"] = None if last is None else round(last - result.started_at, 2)
+        bag_end = logger.last_stamp_s
+        extra["bag_truncated_at_s"] = None if bag_end is None else round(bag_end - result.started_at, 2)
         extra["bag_messages_dropped"] = logger.dropped
     if truth is not None:
         extra["truth_source"] = "emulator" if truth.collisions_known else "simulator SIMSTAT (pose only)"

@@ -205,6 +205,18 @@ class _Arrival:
         return Decision(Outcome.WAYPOINT, waypoint=goal, target=goal, reason="closing in on the goal")
 
 
+def compile_kernels() -> None:
+    """The cycle's numba kernels (grid lookups, mover tests, POI rules, node nearness, the block search),
+    compiled or loaded from numba's cache before the first cycle, not in it. ``p3dx-explore`` calls it
+    before it connects: compiling afresh takes seconds, and a robot left unread that long has its link
+    declared lost."""
+    occupancy.compile_kernels()
+    movers.compile_kernels()
+    poi.compile_kernels()
+    nodes.compile_kernels()
+    path.compile_kernels()
+
+
 class _FaultWatch:
     """The faults a mission stands still for, rides out, or ends on: a stalled or unplugged scanner, a
     stale scan, the e-stop button, a failing battery, a host that was away. Each is said once in
@@ -322,8 +334,14 @@ class Mission:
 
     def __init__(self, robot: P3dxRobot, laser: LaserClient, policy: Policy, config: MissionConfig, *,
                  on_cycle: Callable[[CycleInfo], None] | None = None,
-                 safety: SafetyParams | None = None, prior: OccupancyMap | None = None) -> None:
-        """:param prior: a map known before the first scan, in the mission's map frame (the start pose):
+                 safety: SafetyParams | None = None, prior: OccupancyMap | None = None,
+                 on_state: Callable[[RobotState], None] | None = None,
+                 on_scan: Callable[[Scan, float], None] | None = None) -> None:
+        """:param on_state: called with every SIP the mission reads, in order (the one each leg starts from,
+            each cycle's, a late host's backlog), the cycles that end the mission included: what a log needs
+            to hold them all (``p3dx-replay`` does).
+        :param on_scan: called with every scan the mission takes in and the time of the SIP it came with.
+        :param prior: a map known before the first scan, in the mission's map frame (the start pose):
             the oracle baseline's true map. Scans still update it. Loop closure is off with a prior,
             because a closure re-renders the map from its keyframes' scans alone and would drop it.
         """
@@ -344,18 +362,14 @@ class Mission:
         #: The goal of the leg under way.
         self.goal: tuple[float, float] = tuple(config.goal)  # type: ignore[assignment]
         self.on_cycle = on_cycle
+        self.on_state = on_state
+        self.on_scan = on_scan
         self.last_decision: Decision | None = None
         self._aligning = 0.0  # the sign of the turn in place toward a waypoint behind, 0 when none
         self._stop_requested = False
         self._recent_scans = RecentScans()
         self._scan_movers: tuple[Scan | None, np.ndarray] = (None, np.zeros(0, dtype=bool))
-        # The cycle's numba kernels (grid lookups, mover tests, POI rules, node nearness, the block search),
-        # compiled or loaded from numba's cache before the first cycle, not in it.
-        occupancy.compile_kernels()
-        movers.compile_kernels()
-        poi.compile_kernels()
-        nodes.compile_kernels()
-        path.compile_kernels()
+        compile_kernels()
 
     @property
     def stop_requested(self) -> bool:
@@ -384,6 +398,7 @@ class Mission:
             self.memory.new_leg(goal)
         self.last_decision, self._aligning = None, 0.0
         start_state = robot.read_state()
+        self._seen(start_state)
         self.localiser.on_state(start_state)
         robot.enable_motors(True)
         t0 = start_state.stamp
@@ -401,14 +416,18 @@ class Mission:
                 state = robot.read_state()
                 wall0 = time.perf_counter()
                 device0 = self._device_seconds()
+                self._seen(state)
                 self.localiser.on_state(state)
                 for state in robot.take_backlog():  # a late host: every SIP's odometry, then act on the newest
+                    self._seen(state)
                     self.localiser.on_state(state)
                 rec.duration_s = state.stamp - t0
                 ending = watch.on_state(rec.duration_s, state)
                 new = watch.poll(self.laser, rec.duration_s)
                 if new is not None:
                     scan = new
+                    if self.on_scan is not None:
+                        self.on_scan(scan, state.stamp)
                     self.localiser.match_scan(scan)
                 pose = self.localiser.pose
                 if scan is None and rec.duration_s > cfg.first_scan_timeout_s and watch.laser_down is None:
@@ -492,6 +511,10 @@ class Mission:
             except Exception as exc:  # the link may be why we are here; close() tries the stop again
                 log.warning("could not stop the robot: %s", exc)
         return rec
+
+    def _seen(self, state: RobotState) -> None:
+        if self.on_state is not None:
+            self.on_state(state)
 
     def _hold(self, rec: MissionResult, state: RobotState, scan: Scan | None, pose: Pose2, wall0: float,
               device0: float, last_xy: tuple[float, float], in_contact: bool) -> None:

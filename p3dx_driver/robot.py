@@ -180,6 +180,8 @@ class P3dxRobot:
         #: The simulator's true pose at every SIMSTAT (MobileSim/AMRISim after :meth:`request_sim_stat`),
         #: in its world frame; empty for a real robot.
         self.sim_truth: list[TruthSample] = []
+        #: SIMSTAT was asked for: asked again after a reconnect (a new session starts without it).
+        self._sim_stat_on = False
         self.malformed_simstats = 0
 
     # ------------------------------------------------------------------ life cycle
@@ -360,6 +362,7 @@ class P3dxRobot:
         """Ask a simulator for SIMSTAT before every SIP (its true pose fills :attr:`sim_truth`), or stop.
         A real controller ignores the command (firmware_protocol.md §9.1)."""
         self._require_link()
+        self._sim_stat_on = on
         self._send(sim_stat(SIMSTAT_CONTINUOUS if on else SIMSTAT_STOP))
 
     def add_listener(self, packet_types: Iterable[int], handler: Callable[[Frame, float], None]) -> None:
@@ -681,4 +684,6 @@ class P3dxRobot:
         self._setpoint = (0, 0)
         if want_motors:
             self.enable_motors(True)
+        if self._sim_stat_on:
+            self.request_sim_stat(True)
         log.info("reconnected to %s (reconnect #%d)", self.link.url, self.reconnects)

@@ -51,6 +51,7 @@ def test_a_mission_over_tcp_takes_its_truth_from_simstat(tmp_path: Path) -> None
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["success"] and summary["truth_source"].startswith("simulator SIMSTAT")
     assert summary["collisions_source"] == "bumpers_and_stalls"  # a pose-only truth knows no contacts
+    assert "truth_rmse_m" in summary, proc.stdout
     assert 0 < summary["truth_rmse_m"] < 0.2 and np.isfinite(summary["truth_final_error_m"])
     beams, truth = scans_and_truth(tmp_path / "bag")
     assert set(beams) == {181} and truth > 20
