@@ -24,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 
-def _worker(name: str, runs: int, max_len: int, timeout_s: int) -> None:
+def _worker(name: str, runs: int, max_len: int, timeout_s: int, rss_limit_mb: int) -> None:
     """In the child: libFuzzer over one target."""
     import atheris
 
@@ -45,6 +45,7 @@ def _worker(name: str, runs: int, max_len: int, timeout_s: int) -> None:
         run_one(target, data)
 
     atheris.Setup([sys.argv[0], f"-runs={runs}", f"-max_len={max_len}", f"-timeout={timeout_s}",
+                   f"-rss_limit_mb={rss_limit_mb}",
                    "-print_final_stats=1", f"-artifact_prefix={corpus}/", str(corpus)], one)
     atheris.Fuzz()
 
@@ -54,12 +55,13 @@ def _worker(name: str, runs: int, max_len: int, timeout_s: int) -> None:
 MAX_LEN = {"RPLIDAR express": 400, "RPLIDAR standard": 1024}
 
 
-def fuzz(name: str, runs: int, max_len: int, timeout_s: int) -> dict:
+def fuzz(name: str, runs: int, max_len: int, timeout_s: int, rss_limit_mb: int = 2048) -> dict:
     """One target in a child process; what libFuzzer reported."""
     max_len = min(max_len, MAX_LEN.get(name, max_len))
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, __file__, "--worker", name, "--runs", str(runs), "--max-len", str(max_len),
-                           "--timeout", str(timeout_s)], capture_output=True, text=True)
+                           "--timeout", str(timeout_s), "--rss-limit-mb", str(rss_limit_mb)],
+                          capture_output=True, text=True)
     wall = time.perf_counter() - t0
     log = proc.stderr
     done = re.search(r"Done (\d+) runs in (\d+) second", log)
@@ -83,19 +85,20 @@ def main() -> None:
     ap.add_argument("--max-len", type=int, default=2048)
     ap.add_argument("--timeout", type=int, default=10, help="seconds one input may take")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--rss-limit-mb", type=int, default=2048, help="libFuzzer's memory limit for a target's process")
     ap.add_argument("--only", action="append", default=[])
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/fuzz.json"))
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        _worker(args.worker, args.runs, args.max_len, args.timeout)
+        _worker(args.worker, args.runs, args.max_len, args.timeout, args.rss_limit_mb)
         return
     from explorer.fuzz_targets import TARGETS
 
     names = [n for n in TARGETS if not args.only or any(o.lower() in n.lower() for o in args.only)]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max(1, args.workers)) as pool:
-        results = list(pool.map(lambda n: fuzz(n, args.runs, args.max_len, args.timeout), names))
+        results = list(pool.map(lambda n: fuzz(n, args.runs, args.max_len, args.timeout, args.rss_limit_mb), names))
     doc = {"runs_asked": args.runs, "max_len": args.max_len, "wall_s": round(time.perf_counter() - t0, 1),
            "failures": sum(r["rc"] != 0 for r in results), "targets": results}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -246,6 +246,8 @@ def decode_pgm(data: bytes, path: Path) -> np.ndarray:
             values = np.array([int(w) for w in words[:count]], dtype=np.int64)
         except ValueError:
             raise ConfigError(f"{path}: PGM body holds a non-integer value") from None
+        except OverflowError:  # found by fuzzing: a value of 20 digits or more
+            raise ConfigError(f"{path}: PGM body holds a value above maxval {maxval}") from None
     if values.size and int(values.max()) > maxval:
         raise ConfigError(f"{path}: PGM value above maxval {maxval}")
     if maxval != 255:

@@ -47,3 +47,14 @@ def test_a_decoder_raises_nothing_but_the_project_s_own_errors(name: str) -> Non
     for seed in _SEEDS[name]:
         run_one(target, seed)
     run()
+
+
+#: Inputs the long run (benchmarks/fuzz.py) found to break a decoder's contract, kept once fixed.
+FOUND = [
+    ("map PGM", b"P2\n3 1\n25\n0" + b"1" * 40 + b" 1 1\n"),  # a value beyond int64: OverflowError, not ConfigError
+]
+
+
+@pytest.mark.parametrize("name, data", FOUND)
+def test_an_input_the_long_fuzz_found_stays_fixed(name: str, data: bytes) -> None:
+    run_one(TARGETS[name], data)
