@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 #: Where ``--live PORT`` listens unless a host is given.
 DEFAULT_HOST = "127.0.0.1"
+#: Messages the server keeps queued for a slow client before it drops it (a viewer on a loaded laptop).
+BACKLOG = 4096
 #: Messages queued for the server's thread at most (a few seconds of a run's topics).
 QUEUE_MESSAGES = 2000
 #: Topics whose latest message a newly subscribed client is sent (they are logged once, or seldom).
@@ -69,7 +71,7 @@ class LiveView:
 
         try:
             self._server = foxglove.start_server(name="p3dx-explore", host=host, port=port, context=self._context,
-                                                 server_listener=_Listener())
+                                                 server_listener=_Listener(), message_backlog_size=BACKLOG)
         except Exception as exc:  # the SDK raises its own error types for a bind that fails
             raise ConfigError(f"--live cannot listen on {host}:{port}: {str(exc).strip().splitlines()[0]}") from None
         self.host, self.port = host, self._server.port

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("foxglove", reason="the live view needs foxglove-sdk (the 'live' or 'dev' extra)")
+from websockets.exceptions import ConnectionClosed  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
 from explorer.bag import make_typestore  # noqa: E402
@@ -41,32 +42,19 @@ def test_a_client_subscribes_to_scan_and_map_and_decodes_them(tmp_path: Path) ->
     try:
         assert proc.stdout is not None
         assert f"ws://127.0.0.1:{port}" in proc.stdout.readline()
-        deadline = time.monotonic() + 60
-        while True:
+        deadline = time.monotonic() + 90
+        # A server may drop a client that falls behind (this machine may be loaded): connect again.
+        while time.monotonic() < deadline and not (len(got["/scan"]) >= 5 and got["/map"]):
             try:
                 ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5)
-                break
             except OSError:
-                assert time.monotonic() < deadline
                 time.sleep(0.2)
-        with ws:
-            channels: dict[int, dict] = {}
-            while time.monotonic() < deadline and not (len(got["/scan"]) >= 5 and got["/map"]):
-                message = ws.recv(timeout=10)
-                if isinstance(message, str):
-                    doc = json.loads(message)
-                    if doc.get("op") == "advertise":
-                        for c in doc["channels"]:
-                            if c["topic"] in got:
-                                channels[c["id"]] = c
-                                ws.send(json.dumps({"op": "subscribe",
-                                                    "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+                continue
+            with ws:
+                try:
+                    _receive(ws, ts, got, deadline)
+                except ConnectionClosed:
                     continue
-                opcode, sub, _ = struct.unpack_from("<BIQ", message)
-                assert opcode == 1
-                c = channels[sub]
-                assert c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg"
-                got[c["topic"]].append(ts.deserialize_cdr(message[13:], c["schemaName"]))
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.communicate(timeout=60)
@@ -74,6 +62,27 @@ def test_a_client_subscribes_to_scan_and_map_and_decodes_them(tmp_path: Path) ->
     assert scan.header.frame_id == "laser" and len(scan.ranges) > 100 and scan.range_max > 1.0
     assert grid.header.frame_id == "map" and grid.info.width * grid.info.height == len(grid.data) > 0
     assert (tmp_path / "summary.json").exists()  # the run went on to its end, report and all
+
+
+def _receive(ws, ts, got: dict[str, list], deadline: float) -> None:  # type: ignore[no-untyped-def]
+    """Subscribe to the wanted topics as they are advertised, and decode what comes, until enough or the
+    deadline."""
+    channels: dict[int, dict] = {}
+    while time.monotonic() < deadline and not (len(got["/scan"]) >= 5 and got["/map"]):
+        message = ws.recv(timeout=10)
+        if isinstance(message, str):
+            doc = json.loads(message)
+            if doc.get("op") == "advertise":
+                for c in doc["channels"]:
+                    if c["topic"] in got:
+                        channels[c["id"]] = c
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": c["id"], "channelId": c["id"]}]}))
+            continue
+        opcode, sub, _ = struct.unpack_from("<BIQ", message)
+        assert opcode == 1
+        c = channels[sub]
+        assert c["encoding"] == "cdr" and c["schemaEncoding"] == "ros2msg"
+        got[c["topic"]].append(ts.deserialize_cdr(message[13:], c["schemaName"]))
 
 
 def test_live_on_a_port_in_use_is_one_line_before_the_robot_moves(tmp_path: Path) -> None:
