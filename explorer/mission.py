@@ -520,12 +520,7 @@ class Mission:
               device0: float, last_xy: tuple[float, float], in_contact: bool) -> None:
         """A cycle standing still (no fresh scan, the e-stop down): recorded and logged like any other."""
         compute = time.perf_counter() - wall0 - (self._device_seconds() - device0)
-        rec.cycle_compute_s.append(compute)
-        rec.cycle_total_s.append(compute)
-        rec.trajectory.append((state.stamp, *pose))
-        rec.distance_m += math.hypot(pose[0] - last_xy[0], pose[1] - last_xy[1])
-        if (state.stalled or state.bumped) and not in_contact:
-            rec.contacts += 1
+        self._record(rec, state, scan, False, pose, None, (0.0, 0.0), compute, compute, last_xy, in_contact)
         if self.on_cycle is not None:
             self.on_cycle(CycleInfo(state.stamp, state, scan, False, pose, None, (0.0, 0.0), (0.0, 0.0), None,
                                     compute, compute, rec.distance_m, rec.duration_s))
@@ -595,7 +590,7 @@ class Mission:
         return sum(getattr(link, "device_seconds", 0.0) for link in links.values())
 
     @staticmethod
-    def _record(rec: MissionResult, state: RobotState, scan: Scan, new_scan: bool, pose: Pose2, d: Decision | None,
+    def _record(rec: MissionResult, state: RobotState, scan: Scan | None, new_scan: bool, pose: Pose2, d: Decision | None,
                 command: tuple[float, float], compute: float, total: float, last_xy: tuple[float, float],
                 in_contact: bool) -> None:
         rec.cycle_compute_s.append(compute)
