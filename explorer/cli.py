@@ -91,6 +91,8 @@ EMULATED_RANGE_M = 12.0
 SIM_LASER = "sim"
 #: How long to wait for the simulator's first SIMSTAT before a run goes without truth (s).
 SIMSTAT_WAIT_S = 1.0
+#: How often a run that is not on a terminal prints its progress line (s of the run's clock).
+STATUS_LINE_PERIOD_S = 5.0
 
 
 @dataclass
@@ -283,6 +285,26 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goals: 
     return robot, scanner, site, goals_map, goals_world, []
 
 
+class _Periodic:
+    """True once a period, by the run's clock: at the first call (``at_start``, else a period after it),
+    then at the first call a period or more after the last True.
+
+    Not the cycle's stamp modulo the period: a loop slowed to every other scan, at an odd phase, never
+    lands a stamp on a whole second, and a modulo test then never logged the map."""
+
+    def __init__(self, period_s: float, *, at_start: bool = True) -> None:
+        self.period_s, self._at_start = period_s, at_start
+        self._next: float | None = None
+
+    def __call__(self, t: float) -> bool:
+        if self._next is None and not self._at_start:
+            self._next = t + self.period_s
+        if self._next is not None and t < self._next:
+            return False
+        self._next = t + self.period_s
+        return True
+
+
 def _emulator_truth(site) -> _Truth:  # type: ignore[no-untyped-def]
     return _Truth(site.robot, site.robot.true_pose)
 
@@ -321,6 +343,8 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
     start_truth = truth.start if truth is not None else None
     truth_feed = GroundTruthFeed(logger, truth.source, truth.start) if truth is not None else None
 
+    map_due, line_due = _Periodic(config.map_period_s), _Periodic(STATUS_LINE_PERIOD_S, at_start=False)
+
     def on_cycle(c: CycleInfo) -> None:  # the SIPs go to the bag as the mission reads them (on_state)
         if c.state.sonar:
             logger.sonar(c.stamp, c.state.sonar)
@@ -339,7 +363,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
             logger.plan(c.stamp, mission.memory.path)
         if c.safety is not None:
             logger.safety(c.safety)
-        if int(c.stamp * 10) % int(config.map_period_s * 10) == 0 and mission.memory is not None:
+        if map_due(c.stamp) and mission.memory is not None:
             logger.map(c.stamp, mission.grid)
             m = mission.memory
             logger.nodes(c.stamp, open_nodes=m.open, visited=m.visited, deleted=m.deleted, target=m.target)
@@ -351,7 +375,7 @@ def _run(robot: P3dxRobot, scanner, policy, truth: _Truth | None, goals, run_dir
                 + ("-" if d is None or d.waypoint is None else f"({d.waypoint[0]:.1f}, {d.waypoint[1]:.1f})"))
         if interactive:
             typer.echo("\r" + line + "   ", nl=False)
-        elif int(c.stamp * 10) % 50 == 0:
+        elif line_due(c.stamp):
             typer.echo(line)
 
     mission = Mission(robot, scanner, policy, config, on_cycle=on_cycle, on_state=logger.sip,

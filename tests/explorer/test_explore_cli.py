@@ -140,3 +140,15 @@ def test_goal_in_a_closed_room_ends_unreachable(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["outcome"] == "unreachable" and summary["collisions"] == 0
+
+
+@pytest.mark.parametrize("period_s, phase_s", [(0.1, 0.0), (0.2, 0.15), (0.3, 0.05), (1.3, 0.7)])
+def test_the_map_is_logged_every_second_whatever_rate_and_phase_the_cycles_run_at(period_s: float,
+                                                                                  phase_s: float) -> None:
+    from explorer.cli import _Periodic
+
+    due = _Periodic(1.0)
+    stamps = [phase_s + period_s * k for k in range(int(60 / period_s))]
+    logged = [t for t in stamps if due(t)]
+    gaps = [b - a for a, b in zip(logged, logged[1:])]
+    assert logged[0] == stamps[0] and min(gaps) >= 1.0 - 1e-9 and max(gaps) < 1.0 + period_s + 1e-9
