@@ -90,7 +90,7 @@ def sigkill_run(source: str, world_name: str, task: dict, seed: int, workdir: Pa
     from explorer.campaign import load_world
     from explorer.fault_campaign import _StopWatch
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-    from p3dx_driver.emulator.cli import laser_device
+    from p3dx_driver.emulator.lasers import laser_device
     from p3dx_driver.emulator.server import PtyServer
     from p3dx_driver.emulator.site import Site
     from p3dx_driver.odometry.frames import between

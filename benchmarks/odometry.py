@@ -28,15 +28,16 @@ from scipy import ndimage
 
 from explorer.localisation import LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
-from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, TrialResult, run_trial
 from explorer.trajectory_error import TrajectoryError, trajectory_error
-from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
+from p3dx_driver.emulator.arcos_robot import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, EmulatorConfig, OdometryError
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.ekf import PoseEkf
 from p3dx_driver.odometry.scan_match import DistanceField, match, scan_points
 from p3dx_driver.sim.buildings import corridor_loop
 from p3dx_driver.sim.world import World, generate_world
+
+from odometry_trial import TrialResult, run_trial  # beside this script
 
 RUNS = ((11, 60.0), (12, 80.0), (13, 100.0))  # (world seed, distance m)
 #: A real scanner's range noise (m, 1 sigma) and fraction of beams that return nothing.

@@ -239,7 +239,7 @@ def _emulated(world_spec: str, start: tuple[float, float, float] | None, goals: 
     import threading
 
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-    from p3dx_driver.emulator.cli import laser_device, lockstep_scanner
+    from p3dx_driver.emulator.lasers import laser_device, lockstep_scanner
     from p3dx_driver.emulator.server import PtyServer
     from p3dx_driver.emulator.site import Site
     from p3dx_driver.sim.world_spec import default_goal, default_start, load_world

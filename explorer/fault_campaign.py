@@ -281,7 +281,7 @@ def run_fault(fault: FaultClass, world, task: dict, seed: int, *, time_limit_s: 
     from explorer import cli
     from explorer.mission import MissionConfig
     from explorer.policy.onnx_policy import OnnxPolicy
-    from p3dx_driver.emulator.cli import lockstep_scanner
+    from p3dx_driver.emulator.lasers import lockstep_scanner
     from p3dx_driver.emulator.site import Site
     from p3dx_driver.odometry.frames import between
     from p3dx_driver.robot import P3dxRobot

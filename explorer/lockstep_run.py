@@ -38,14 +38,14 @@ import numpy as np
 from explorer.bag import BagLogger, GroundTruthFeed
 from explorer.mapping.occupancy import MapperParams
 from explorer.mission import CycleInfo, Mission, MissionConfig, MissionResult
-from explorer.odometry_trial import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
+from p3dx_driver.emulator.arcos_robot import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR
 from explorer.planning.frontier import nearest_frontier
 from explorer.planning.path import build_costmap
 from explorer.policy.onnx_policy import OnnxPolicy
 from explorer.trajectory_error import trajectory_error
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import ArcosEmulator, EmulatorConfig, TruthSample
-from p3dx_driver.emulator.cli import lockstep_scanner
+from p3dx_driver.emulator.lasers import lockstep_scanner
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.odometry.frames import Pose2, between, compose
 from p3dx_driver.robot import P3dxRobot

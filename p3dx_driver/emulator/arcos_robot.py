@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -137,6 +137,13 @@ class GyroError:
     noise_deg_s: float = 0.3
     #: Readings per SIP cycle (ARIA integrates each over 25 ms, so 4 per 100 ms cycle).
     readings_per_sip: int = 4
+
+
+#: ``--realistic``'s wheels: a 1.5 % differential wheel-radius mismatch and 1 % slip noise per 0.1 s, the
+#: error of a P3-DX whose tyres were not calibrated (ARIA's DriftFactor and RevCount exist for it).
+REALISTIC_ODOMETRY_ERROR = OdometryError(left_scale=0.995, right_scale=1.01, slip_std=0.01)
+#: ``--realistic``'s gyro: an analog rate gyro with 0.5 deg/s bias and 0.3 deg/s noise per reading.
+REALISTIC_GYRO = GyroError(bias_deg_s=0.5, noise_deg_s=0.3)
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,45 +10,16 @@ from pathlib import Path
 import typer
 
 from p3dx_driver.cli_support import one_line_errors, run_app, setup_logging
-from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig, OdometryError
-from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
-from p3dx_driver.emulator.lms2xx_device import Lms2xxConfig, Lms2xxDevice
-from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice
+from p3dx_driver.emulator.lasers import laser_device
 from p3dx_driver.emulator.server import PtyServer, TcpServer
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.errors import ConfigError
-from p3dx_driver.lasers.client_base import LaserClient
-from p3dx_driver.lasers.open_laser import LMS_KINDS, connect_laser, parse_laser_spec
 from p3dx_driver.params import params_for
 from p3dx_driver.sim.world_spec import default_start, load_world
-from p3dx_driver.transport.lockstep import LockstepLink
 
 app = typer.Typer(add_completion=False, help=__doc__)
 
-
-def laser_device(kind: str, site: Site, noise: float, dropout: float,
-                 seed: int) -> RplidarDevice | HokuyoDevice | Lms2xxDevice:
-    """An emulated scanner of the kind a laser spec names (``rplidar-a2``, ``hokuyo``, ``lms200``, ...), on the
-    site's robot."""
-    name, model, _, _, baud = parse_laser_spec(f"{kind}:emulated")
-    if name == "rplidar":
-        config = RplidarConfig(model=model or "A1", baud=baud, noise_std_m=noise, dropout_prob=dropout, seed=seed)
-        return RplidarDevice(site.laser_source(config.limits.range_max), config, now=site.robot.now)
-    if name in LMS_KINDS:
-        lconfig = Lms2xxConfig(model=name.upper(), noise_std_m=noise, dropout_prob=dropout, seed=seed)
-        return Lms2xxDevice(site.laser_source(lconfig.range_max_m), lconfig, now=site.robot.now)
-    hconfig = HokuyoConfig(model=model or "URG-04LX", baud=baud, noise_std_m=noise, dropout_prob=dropout, seed=seed)
-    return HokuyoDevice(site.laser_source(hconfig.params.dmax_mm / 1000.0), hconfig, now=site.robot.now)
-
-
-
-def lockstep_scanner(kind: str, site: Site, clock: FakeClock, noise: float = 0.0, dropout: float = 0.0,
-                     seed: int = 0) -> LaserClient:
-    """A connected client for an emulated scanner on the site's robot, in lockstep on ``clock``: the dry
-    run's, the benchmarks' and the tests' scanner, over the same bytes as a serial port."""
-    device = laser_device(kind, site, noise, dropout, seed)
-    return connect_laser(kind, LockstepLink(device, clock, baud=device.baud, url=f"{kind}+lockstep://"))
 
 @app.command()
 def serve(tcp: int | None = typer.Option(None, "--tcp", min=0, max=65535, help="Serve the robot on this TCP port (8101 is the simulator convention)."),

@@ -22,7 +22,8 @@ Examples: ``rplidar:/dev/ttyUSB1``, ``rplidar-a2:/dev/ttyUSB1``, ``rplidar-a3:/d
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from p3dx_driver.clock import Clock, FakeClock
 from p3dx_driver.errors import ConfigError
@@ -42,6 +43,16 @@ _HOKUYO = {name.lower(): name for name in MODEL_PREFIXES}
 LOCKSTEP = "lockstep://"
 #: The SICK kinds: one protocol, the LMS291 also on RS-422 at 500 kbaud.
 LMS_KINDS = ("lms200", "lms291")
+#: ``lockstep://`` scanners: (the spec's kind part, baud, fake clock, truth or None) -> a link to an
+#: emulated device. Filled by the emulator (:mod:`p3dx_driver.emulator.lasers`), so the drivers name none
+#: of its device classes.
+LockstepOpener = Callable[[str, int, FakeClock, Any], Link]
+_LOCKSTEP_LASERS: dict[str, LockstepOpener] = {}
+
+
+def register_lockstep_laser(kind: str, opener: LockstepOpener) -> None:
+    """Serve ``KIND[-MODEL]:lockstep://`` with ``opener`` (the emulator registers each scanner it has)."""
+    _LOCKSTEP_LASERS[kind] = opener
 
 
 def parse_laser_spec(spec: str) -> tuple[str, str | None, bool, str, int]:
@@ -89,10 +100,10 @@ def open_laser(spec: str, *, clock: Clock | None = None, range_source: RangeSour
     :raises LinkError: the port cannot be opened.
     :raises LaserError: the port does not answer as the named scanner.
     """
-    kind, model, express, port, baud = parse_laser_spec(spec)
+    kind, _, _, port, baud = parse_laser_spec(spec)
     link: Link
     if port.startswith(LOCKSTEP):
-        link = _emulated(kind, model, port, baud, clock, range_source)
+        link = _emulated(spec, kind, port, baud, clock, range_source)
     else:
         if isinstance(clock, FakeClock):
             raise ConfigError(f"a fake clock needs a lockstep:// port, not {port!r}")
@@ -122,25 +133,14 @@ def connect_laser(spec: str, link: Link, *, connect: bool = True) -> LaserClient
     return client
 
 
-def _emulated(kind: str, model: str | None, port: str, baud: int, clock: Clock | None,
+def _emulated(spec: str, kind: str, port: str, baud: int, clock: Clock | None,
               range_source: RangeSource | None) -> Link:
-    from p3dx_driver.emulator.hokuyo_device import HokuyoConfig, HokuyoDevice
-    from p3dx_driver.emulator.lms2xx_device import Lms2xxConfig, Lms2xxDevice
-    from p3dx_driver.emulator.rplidar_device import RplidarConfig, RplidarDevice, circular_room
-    from p3dx_driver.transport.lockstep import LockstepLink
-
     if port != LOCKSTEP:
         raise ConfigError(f"emulated lasers take no lockstep options ({port!r}); use {LOCKSTEP}")
     if clock is not None and not isinstance(clock, FakeClock):
         raise ConfigError("a lockstep:// laser needs a FakeClock (or none)")
-    fake = clock or FakeClock()
-    source = range_source or circular_room(3.0)
-    device: RplidarDevice | HokuyoDevice | Lms2xxDevice
-    if kind == "rplidar":
-        device = RplidarDevice(source, RplidarConfig(model=model or "A1", baud=baud), now=fake.now())
-    elif kind in LMS_KINDS:
-        device = Lms2xxDevice(source, Lms2xxConfig(model=kind.upper()), now=fake.now())
-        baud = lms.POWER_ON_BAUD
-    else:
-        device = HokuyoDevice(source, HokuyoConfig(model=model or "URG-04LX", baud=baud), now=fake.now())
-    return LockstepLink(device, fake, url=f"{kind}+{LOCKSTEP}", baud=baud)
+    if kind not in _LOCKSTEP_LASERS:
+        import p3dx_driver.emulator  # noqa: F401  (importing the emulator registers its scanners)
+    if kind not in _LOCKSTEP_LASERS:
+        raise ConfigError(f"no emulated {kind} scanner for {spec!r}")
+    return _LOCKSTEP_LASERS[kind](spec.strip().split(":", 1)[0], baud, clock or FakeClock(), range_source)

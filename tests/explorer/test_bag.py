@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import QosDurability, QosHistory, QosReliability
 
 from explorer.bag import NODE_COLOURS, TOPICS, BagError, BagLogger, recover_bag
-from explorer.bag_cli import main as recover_main
+from explorer.bag.recover_cli import main as recover_main
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.safety import SafetyEvent
 from p3dx_driver.emulator.arcos_robot import CollisionEvent, TruthSample

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from explorer.lockstep_run import run_task
-from explorer.odometry_trial import run_trial
+from benchmarks.odometry_trial import run_trial
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
 from p3dx_driver.sim.world import World

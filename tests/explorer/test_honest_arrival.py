@@ -15,7 +15,7 @@ from explorer.mission import Mission, MissionConfig
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import laser_device
+from p3dx_driver.emulator.lasers import laser_device
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.open_laser import connect_laser
 from p3dx_driver.lasers.scan import Scan

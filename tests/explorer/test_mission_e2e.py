@@ -28,7 +28,7 @@ from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap, save_map
 CLI = [sys.executable, "-m", "explorer.cli"]
 _SCRIPT = Path(sys.executable).with_name("p3dx-bag-recover")
 #: The documented recovery command (the installed console script; the module where it is not installed).
-RECOVER = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "explorer.bag_cli"]
+RECOVER = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "explorer.bag.recover_cli"]
 
 # ---------------------------------------------------------------------------------------------- the trap
 RES = 0.05

@@ -16,7 +16,7 @@ from explorer.mission import Mission, MissionConfig
 from explorer.policy.onnx_policy import OnnxPolicy
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import lockstep_scanner
+from p3dx_driver.emulator.lasers import lockstep_scanner
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.odometry.frames import between
 from p3dx_driver.robot import P3dxRobot

@@ -12,7 +12,7 @@ import pytest
 
 from explorer.robot_tools import Teleop, render_scan
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import laser_device
+from p3dx_driver.emulator.lasers import laser_device
 from p3dx_driver.emulator.server import PtyServer
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.sim.world_spec import default_start, load_world

@@ -11,7 +11,7 @@ from explorer.policy.onnx_policy import OnnxPolicy
 from explorer.safety import SONAR, SafetyParams
 from p3dx_driver.clock import FakeClock
 from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-from p3dx_driver.emulator.cli import lockstep_scanner
+from p3dx_driver.emulator.lasers import lockstep_scanner
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap

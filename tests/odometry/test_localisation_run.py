@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from explorer.odometry_trial import run_trial
+from benchmarks.odometry_trial import run_trial
 from p3dx_driver.sim.world import default_world
 
 

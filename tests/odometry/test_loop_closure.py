@@ -13,7 +13,7 @@ from explorer.localisation import LocaliserParams
 from explorer.mapping.loop_closure import ClosureParams, LoopCloser
 from explorer.mapping.occupancy import MapperParams
 from explorer.mapping.pose_graph import Edge, optimise, relative
-from explorer.odometry_trial import run_trial
+from benchmarks.odometry_trial import run_trial
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.sim.buildings import corridor_loop
 

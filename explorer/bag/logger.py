@@ -1,272 +1,29 @@
-"""Mission bags: every cycle's data as a ROS bag that Foxglove, PlotJuggler and ``ros2 bag`` open as it is.
-
-Written with rosbags (no hand-made CDR, no ROS install). By default a ROS 2 bag: a directory with
-``metadata.yaml`` and one ``<dir>.mcap`` file (rosbag2 version 9, MCAP storage, zstd-compressed chunks,
-Humble types, or Jazzy with ``distro="jazzy"``); ``fmt="ros1"`` writes a single ROS 1 ``.bag`` (Noetic types,
-LZ4 chunks) instead. PlotJuggler 4 no longer reads ROS 1, so ``.bag`` is for ROS 1 tooling only.
-
-Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> laser``)::
-
-    topic                       type                              frame / notes
-    /tf_static                  tf2_msgs/msg/TFMessage            base_link -> laser and -> sonar_<n>, once;
-                                                                  latched QoS
-    /tf                         tf2_msgs/msg/TFMessage            odom -> base_link (wheel odometry) and
-                                                                  map -> odom (the localiser's correction)
-    /scan                       sensor_msgs/msg/LaserScan         laser; no return = +inf, error = NaN
-    /sonar                      sensor_msgs/msg/Range             sonar_<n>, one message per reading; no
-                                                                  echo = +inf (REP-117)
-    /odom                       nav_msgs/msg/Odometry             odom -> base_link, pose + twist covariances
-    /odometry/filtered          nav_msgs/msg/Odometry             map -> base_link: the fused EKF pose
-    /cmd_vel                    geometry_msgs/msg/Twist           the command sent (after the supervisor)
-    /policy/cmd_vel             geometry_msgs/msg/Twist           the policy's raw action
-    /map                        nav_msgs/msg/OccupancyGrid        map; ~1 Hz; latched QoS
-    /goal_pose                  geometry_msgs/msg/PoseStamped     map; the global goal
-    /explorer/waypoint          geometry_msgs/msg/PoseStamped     map; where the policy is sent now
-    /plan                       nav_msgs/msg/Path                 map; the planner's path, when there is one
-    /explorer/nodes             visualization_msgs/msg/MarkerArray map; ns open (green) / visited (blue) /
-                                                                  deleted (red) / target (yellow)
-    /explorer/pois              visualization_msgs/msg/MarkerArray map; POIs found this cycle (orange)
-    /p3dx/sip                   p3dx_msgs/msg/Sip                 base_link; one SIP: SI fields + raw ARCOS
-    /safety/events              p3dx_msgs/msg/SafetyEvent         base_link; rule, policy action, command
-    /explorer/cycle_time        p3dx_msgs/msg/CycleTime           base_link; one cycle's compute (s)
-    /ground_truth/odom          nav_msgs/msg/Odometry             emulator only: true pose (map frame)
-    /ground_truth/collisions    geometry_msgs/msg/PointStamped    emulator only: where a contact began
-
-``p3dx_msgs`` are our own types, registered from the .msg text in :data:`CUSTOM_MSGS`; their definitions
-travel inside the bag, so Foxglove, PlotJuggler and rosbags' ``AnyReader`` decode them without a ROS
-package. ``/p3dx/sip`` carries every standard-SIP field in ARCOS units as received (``x_raw``, ``flags``,
-``stall_bumpers``, sonar pairs, ...) next to the SI values the stack used; optional tail fields the robot
-did not send are -1. ``/map`` and ``/tf_static`` carry map_server's latched QoS (KEEP_LAST 1, RELIABLE,
-TRANSIENT_LOCAL; ``latching=1`` in ROS 1), so ``ros2 bag play`` re-offers them to late subscribers.
-
-Time: every ``stamp`` handed in is the stack's clock in float seconds; the bag stores
-``epoch_offset_ns + round(stamp * 1e9)``, so a lockstep run (fake clock from 0) still gets Unix-epoch-like
-times. Without an offset, the first stamp is mapped to the wall-clock time at which it arrives.
-``header.stamp`` is the acquisition time (the first beam of a scan, the SIP's arrival) and the bag's log
-time is the same. ``/cmd_vel`` (Twist, no header) is the ROS default and what nav2 and Foxglove's Teleop
-panel use; its time is the log time.
-
-Viewers: Foxglove's 3D panel wants a fixed frame of ``map`` (it follows /tf and /tf_static and places each
-message by ``header.stamp``); plot ``/odom``, ``/odometry/filtered`` and ``/p3dx/sip`` fields in its Plot
-panel. PlotJuggler 4 opens the single ``.mcap`` file inside the bag directory (not ``metadata.yaml``).
-
-Crash safety: Ctrl-C is safe as long as the caller calls :meth:`BagLogger.close` in a ``finally`` (it
-writes the index and ``metadata.yaml``); do not wrap a long run in ``with Writer(...)``, which aborts on any
-exception. Against SIGKILL and power loss, the open MCAP chunk (or ROS 1 chunk) is closed, flushed and
-fsync'ed every ``flush_period_s`` (1 s) of wall time (``p3dx-explore`` times it by the run's clock: the
-wall on a robot, robot time in lockstep), so an unfinalised bag loses at most about that much.
-The fsync runs on a helper thread so that a slow disk never stalls a control cycle.
-This uses two private parts of rosbags 0.11 (``Writer.storage.close_chunk()`` / ``.bio`` for MCAP,
-``rosbag1.Writer.write_chunk()`` / ``.chunks`` / ``.bio`` for ROS 1); they are pinned by
-``tests/explorer/test_bag.py``, and if a rosbags release removes them the logger warns once and keeps
-logging without the periodic flush. Segment rotation was the public-API alternative; it was not chosen
-because PlotJuggler opens one MCAP file, not a split bag. An unfinalised bag is repaired by::
-
-    p3dx-bag-recover RUN_DIR_OR_BAG          # writes RUN_DIR_recovered/ (or run_recovered.bag)
-
-or :func:`recover_bag` from Python; the original is left untouched.
-"""
+"""The mission's bag writer (:class:`BagLogger`): one method per topic, taking our own types in SI units,
+with the periodic chunk flush that bounds what a crash can lose, and truncation (never an exception
+into the control loop) when the disk fails."""
 
 from __future__ import annotations
 
 import logging
 import math
 import os
-import shutil
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import replace
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
 import numpy as np
-from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
+from explorer.bag.schemas import (LATCHED_QOS, LATCHED_TOPICS, NODE_COLOURS, TOPICS, MessageBuilder, make_typestore,
+                                  yaw_quaternion)
 from p3dx_driver.errors import BagError, ConfigError
 from p3dx_driver.lasers.scan import Scan
-from p3dx_driver.odometry.frames import between
 
 log = logging.getLogger(__name__)
 
 Pose2 = tuple[float, float, float]
-
-#: Our own message types (ROS 2 .msg syntax; registered in every typestore the logger uses).
-CUSTOM_MSGS: dict[str, str] = {
-    "p3dx_msgs/msg/Sip": """\
-# One ARCOS standard SIP. SI values as the stack used them (REP-103), then the raw fields as received.
-std_msgs/Header header
-float64 x
-float64 y
-float64 yaw
-float64 v
-float64 w
-float64 left_wheel
-float64 right_wheel
-float64 battery_voltage
-float64 gyro_rate
-bool motors_enabled
-bool estop
-bool left_stall
-bool right_stall
-uint16 front_bumpers
-uint16 rear_bumpers
-int32 x_raw
-int32 y_raw
-int32 th_raw
-int32 left_vel_mm_s
-int32 right_vel_mm_s
-int32 battery_dv
-int32 stall_bumpers
-int32 control
-int32 flags
-int32 compass
-int32 grip_state
-int32 anport
-int32 analog
-int32 digin
-int32 digout
-int32 battery_x10
-int32 charge_state
-int32 rotvel_x10
-int32 fault_flags
-bool moving
-uint8[] sonar_index
-uint16[] sonar_range_mm
-int32 odometry_epoch   # controller resets seen before this SIP: x, y, yaw of different epochs are not comparable
-float64 clock_s        # the stack's clock at this SIP, exactly as it was (header.stamp is rounded to ns)
-""",
-    "p3dx_msgs/msg/SafetyEvent": """\
-# One override of the policy's action by the safety supervisor.
-std_msgs/Header header
-string rule
-float64 policy_v
-float64 policy_w
-float64 command_v
-float64 command_w
-""",
-    "p3dx_msgs/msg/CycleTime": """\
-# One control cycle's compute, emulated devices excluded (seconds).
-std_msgs/Header header
-float64 control   # SIP in to command out
-float64 total     # with the mapping and planning run after the command
-float64 scan_stamp  # the stamp of the scan this cycle took in, on the stack's clock (as clock_s); NaN for none
-""",
-}
-
-#: map_server / tf2 static QoS: KEEP_LAST 1, RELIABLE, TRANSIENT_LOCAL ("latched").
-_INFINITE = QosTime(2147483647, 4294967295)
-LATCHED_QOS = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
-                  _INFINITE, _INFINITE, QosLiveliness.AUTOMATIC, _INFINITE, False)
-_LATCHED_TOPICS = ("/map", "/tf_static")
-
-#: Topic -> message type: the whole bag layout in one place.
-TOPICS: dict[str, str] = {
-    "/tf_static": "tf2_msgs/msg/TFMessage",
-    "/tf": "tf2_msgs/msg/TFMessage",
-    "/scan": "sensor_msgs/msg/LaserScan",
-    "/sonar": "sensor_msgs/msg/Range",
-    "/odom": "nav_msgs/msg/Odometry",
-    "/odometry/filtered": "nav_msgs/msg/Odometry",
-    "/cmd_vel": "geometry_msgs/msg/Twist",
-    "/policy/cmd_vel": "geometry_msgs/msg/Twist",
-    "/map": "nav_msgs/msg/OccupancyGrid",
-    "/goal_pose": "geometry_msgs/msg/PoseStamped",
-    "/explorer/waypoint": "geometry_msgs/msg/PoseStamped",
-    "/plan": "nav_msgs/msg/Path",
-    "/explorer/nodes": "visualization_msgs/msg/MarkerArray",
-    "/explorer/pois": "visualization_msgs/msg/MarkerArray",
-    "/p3dx/sip": "p3dx_msgs/msg/Sip",
-    "/safety/events": "p3dx_msgs/msg/SafetyEvent",
-    "/explorer/cycle_time": "p3dx_msgs/msg/CycleTime",
-    "/ground_truth/odom": "nav_msgs/msg/Odometry",
-    "/ground_truth/collisions": "geometry_msgs/msg/PointStamped",
-}
-
-#: Marker colours (r, g, b, a) per node-memory namespace.
-NODE_COLOURS: dict[str, tuple[float, float, float, float]] = {
-    "open": (0.1, 0.8, 0.1, 1.0),
-    "visited": (0.2, 0.4, 1.0, 1.0),
-    "deleted": (0.9, 0.1, 0.1, 1.0),
-    "target": (1.0, 0.85, 0.0, 1.0),
-    "pois": (1.0, 0.5, 0.0, 1.0),
-}
-
-_DISTROS = {"humble": Stores.ROS2_HUMBLE, "jazzy": Stores.ROS2_JAZZY}
-_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
-           "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
-           "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
-
-
-def make_typestore(ros1: bool = False, distro: str = "humble") -> Any:
-    """The typestore the logger writes with: the distro's standard types plus :data:`CUSTOM_MSGS`.
-
-    ROS 1 (Noetic) has no ``tf2_msgs`` in rosbags' store, so ``TFMessage`` is registered from its
-    one-line definition.
-
-    :raises ConfigError: an unknown distro.
-    """
-    if ros1:
-        ts = get_typestore(Stores.ROS1_NOETIC)
-        types = dict(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
-    else:
-        if distro not in _DISTROS:
-            raise ConfigError(f"unknown ROS 2 distro {distro!r}; expected one of {', '.join(_DISTROS)}")
-        ts = get_typestore(_DISTROS[distro])
-        types = {}
-    for name, text in CUSTOM_MSGS.items():
-        types.update(get_types_from_msg(text, name))
-    ts.register(types)
-    return ts
-
-
-def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation by ``yaw`` about +z (ROS order)."""
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
-
-
-class _Builder:
-    """Builds messages for one typestore by keyword, filling every field not given with its zero value.
-
-    rosbags' message classes have no defaults, and ROS 1 and ROS 2 differ in a few fields (``seq`` in the
-    ROS 1 Header, the texture/mesh fields of a ROS 2 Marker); filling the rest from the type definition lets
-    one set of builders serve both.
-    """
-
-    def __init__(self, ts: Any) -> None:
-        self.ts = ts
-        self._fields: dict[str, list[tuple[str, Callable[[], Any]]]] = {}
-
-    def __call__(self, typename: str, **given: Any) -> Any:
-        fields = self._fields.get(typename)
-        if fields is None:
-            fields = self._fields[typename] = [(name, self._default(desc)) for name, desc in
-                                               self.ts.fielddefs[typename][1]]
-        for name, factory in fields:
-            if name not in given:
-                given[name] = factory()
-        return self.ts.types[typename](**given)
-
-    def _default(self, desc: tuple[Any, Any]) -> Callable[[], Any]:
-        kind, arg = desc
-        if kind == Nodetype.NAME:
-            return lambda: self(arg)
-        if kind == Nodetype.BASE:
-            base = arg[0]
-            if base == "string":
-                return str
-            if base == "bool":
-                return bool
-            return float if base.startswith("float") else int
-        (sub_kind, sub_arg), count = arg
-        length = count if kind == Nodetype.ARRAY else 0
-        if sub_kind == Nodetype.BASE and sub_arg[0] in _DTYPES:
-            dtype = _DTYPES[sub_arg[0]]
-            return lambda: np.zeros(length, dtype=dtype)
-        element = self._default((sub_kind, sub_arg))
-        return lambda: [element() for _ in range(length)]
 
 
 class BagLogger:
@@ -310,7 +67,7 @@ class BagLogger:
         self.fsync = fsync
         self._wall = wall_clock
         self.ts = make_typestore(self.ros1, distro)
-        self._make = _Builder(self.ts)
+        self._make = MessageBuilder(self.ts)
         self._writer: Any = None
         self._connections: dict[str, Any] = {}
         self._last_flush = 0.0
@@ -704,7 +461,7 @@ class BagLogger:
         log.error("bag %s truncated: %s; the mission goes on without it", self.path, why)
 
     def _add_connection(self, topic: str, typename: str) -> Any:
-        latched = topic in _LATCHED_TOPICS
+        latched = topic in LATCHED_TOPICS
         if self.ros1:
             return self._writer.add_connection(topic, typename, typestore=self.ts, latching=1 if latched else None)
         return self._writer.add_connection(topic, typename, typestore=self.ts,
@@ -794,44 +551,6 @@ def _close_quietly(writer: Any) -> None:
             pass
 
 
-# ====================================================================== recovery
-class GroundTruthFeed:
-    """An emulated robot's truth into a bag, moved into the mission's map frame (the robot's start pose):
-    ``/ground_truth/odom`` as it accumulates and ``/ground_truth/collisions`` at the end. One feed for
-    ``p3dx-explore --emulator`` and the campaign's lockstep runs, so both bags say the same thing.
-
-    :param robot: the emulated robot (``ground_truth``, ``collision_events``, ``now``, ``true_pose``...).
-    :param start: its start pose in the world frame.
-    """
-
-    def __init__(self, logger: BagLogger, robot: Any, start: tuple[float, float, float]) -> None:
-        self.logger, self.robot, self.start = logger, robot, start
-        self._seen = 0
-
-    def poses(self) -> None:
-        """Every truth sample not yet logged."""
-        for sample in self.robot.ground_truth[self._seen:]:
-            self._pose(sample)
-        self._seen = len(self.robot.ground_truth)
-
-    def resting_pose(self, sample: Any) -> None:
-        """One more sample (a ``TruthSample``) after the last, where the robot came to rest, unless it is
-        no later than the last one logged."""
-        truth = self.robot.ground_truth
-        if not truth or sample.t > truth[-1].t:
-            self._pose(sample)
-
-    def collisions(self) -> None:
-        """Where every contact began."""
-        for event in self.robot.collision_events:
-            x, y, _ = between(self.start, (event.x, event.y, 0.0))
-            self.logger.collision(replace(event, x=x, y=y))
-
-    def _pose(self, sample: Any) -> None:
-        x, y, yaw = between(self.start, (sample.x, sample.y, sample.yaw))
-        self.logger.ground_truth(replace(sample, x=x, y=y, yaw=yaw))
-
-
 def _time_increment(scan: Scan, inc: float) -> float:
     """LaserScan's time between beams: from the beams' own times where the driver gives them (an LMS2xx
     sweeps 180 deg in half a turn), else a scanner turning a full circle per ``scan_time``."""
@@ -839,173 +558,3 @@ def _time_increment(scan: Scan, inc: float) -> float:
     if bt.size > 1:
         return float(bt[-1] - bt[0]) / (bt.size - 1)
     return abs(inc) / (2.0 * math.pi) * float(scan.scan_time)
-
-
-def _is_readable(path: Path) -> bool:
-    try:
-        if path.is_file() and path.suffix == ".bag":
-            from rosbags.rosbag1 import Reader as Reader1
-
-            with Reader1(path):
-                return True
-        from rosbags.rosbag2 import Reader
-
-        with Reader(path):
-            return True
-    except Exception:  # any reader error means "not readable as it is"
-        return False
-
-
-def recover_bag(path: str | Path, dst: str | Path | None = None) -> Path:
-    """Turn an unfinalised bag (writer killed, power lost) into a readable one; return its path.
-
-    A bag that already opens is returned as it is. Otherwise every complete chunk is copied, in order,
-    into a new bag next to it: ``<dir>_recovered/`` for a rosbag2 MCAP bag directory or bare ``.mcap``
-    file, ``<name>_recovered.bag`` for ROS 1. Messages of the chunk that was open at the crash are lost
-    (about ``flush_period_s`` of them with :class:`BagLogger`). The original is never modified.
-
-    :param dst: where to write the recovered bag instead (must not exist).
-    :raises BagError: nothing recoverable (no messages, not a bag), or ``dst`` exists.
-    """
-    src = Path(path)
-    if not src.exists():
-        raise BagError(f"{src}: no such bag")
-    if _is_readable(src):
-        return src
-    if src.suffix == ".bag":
-        out = Path(dst) if dst is not None else src.with_name(f"{src.stem}_recovered.bag")
-        _check_dst(out)
-        _recover_ros1(src, out)
-    else:
-        mcap = src if src.is_file() else _single_mcap(src)
-        out = Path(dst) if dst is not None else src.with_name(f"{src.name if src.is_dir() else src.stem}_recovered")
-        _check_dst(out)
-        try:
-            _recover_mcap(mcap, out)
-        except BaseException:
-            shutil.rmtree(out, ignore_errors=True)
-            raise
-    return out
-
-
-def _check_dst(out: Path) -> None:
-    if out.exists():
-        raise BagError(f"{out}: already exists; remove it or pass another destination")
-
-
-def _single_mcap(directory: Path) -> Path:
-    files = sorted(directory.glob("*.mcap"))
-    if len(files) != 1:
-        raise BagError(f"{directory}: expected one .mcap file, found {len(files)}")
-    return files[0]
-
-
-def _recover_mcap(src: Path, out: Path) -> None:
-    try:
-        from mcap.exceptions import McapError
-        from mcap.reader import NonSeekingReader
-    except ImportError:
-        raise BagError("recovering an MCAP bag needs the 'mcap' package (pip install mcap)") from None
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.metadata import parse_qos
-
-    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.open()
-    conns: dict[int, Any] = {}
-    count = 0
-    try:
-        with src.open("rb") as f:
-            reader = NonSeekingReader(f, validate_crcs=True)
-            try:
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    conn = conns.get(channel.id)
-                    if conn is None:
-                        if schema is None or channel.message_encoding != "cdr":
-                            continue
-                        text = schema.data.decode()
-                        store = get_typestore(Stores.EMPTY)
-                        store.register(get_types_from_msg(text, schema.name))
-                        qos = channel.metadata.get("offered_qos_profiles", "")
-                        conn = conns[channel.id] = writer.add_connection(
-                            channel.topic, schema.name, msgdef=text, rihs01=store.hash_rihs01(schema.name),
-                            offered_qos_profiles=parse_qos(qos) if qos else [])
-                    writer.write(conn, message.log_time, message.data)
-                    count += 1
-            except (McapError, EOFError, ValueError, OSError) as exc:  # the truncated tail
-                log.info("%s: stopped at the truncated tail after %d messages (%s)", src, count, exc)
-    finally:
-        writer.close()
-    if count == 0:
-        shutil.rmtree(out, ignore_errors=True)
-        raise BagError(f"{src}: no complete chunk to recover")
-    log.info("recovered %d messages from %s into %s", count, src, out)
-
-
-def _recover_ros1(src: Path, out: Path) -> None:
-    """Walk an unindexed ROS 1 bag chunk by chunk with rosbags' own record parser and re-write it."""
-    import bz2
-    from io import BytesIO
-
-    import lz4.frame
-    from rosbags.rosbag1 import Writer as Writer1
-    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, read_bytes, read_uint32
-    from rosbags.typesys.msg import normalize_msgtype
-
-    decompress = {"none": lambda b: b, "bz2": bz2.decompress, "lz4": lz4.frame.decompress}
-    conn_defs: dict[int, dict[str, Any]] = {}
-    msgs: list[tuple[int, int, bytes]] = []
-    size = src.stat().st_size
-    with src.open("rb") as f:
-        if f.read(13) != b"#ROSBAG V2.0\n":
-            raise BagError(f"{src}: not a ROS 1 (v2.0) bag")
-        try:
-            Header.read(f, RecordType.BAGHEADER)
-            read_bytes(f, read_uint32(f))  # the header record's padding
-            while f.tell() < size:
-                header = Header.read(f)
-                data = read_bytes(f, read_uint32(f))
-                if header.get_uint8("op") != RecordType.CHUNK:
-                    continue  # IDXDATA: the index is rebuilt by the writer
-                data = decompress[header.get_string("compression")](data)
-                chunk = BytesIO(data)
-                while chunk.tell() < len(data):
-                    inner = Header.read(chunk)
-                    body = read_bytes(chunk, read_uint32(chunk))
-                    op = inner.get_uint8("op")
-                    if op == RecordType.CONNECTION:
-                        info = Header.read(BytesIO(len(body).to_bytes(4, "little") + body))
-                        conn_defs.setdefault(inner.get_uint32("conn"), {
-                            "topic": inner.get_string("topic"), "type": info.get_string("type"),
-                            "md5sum": info.get_string("md5sum"), "msgdef": info.get_string("message_definition"),
-                            "latching": int(info["latching"]) if "latching" in info else None})
-                    elif op == RecordType.MSGDATA:
-                        msgs.append((inner.get_uint32("conn"), inner.get_time("time"), body))
-        except ReaderError as exc:
-            log.info("%s: stopped at the truncated tail (%s)", src, exc)
-    if not msgs:
-        raise BagError(f"{src}: no complete chunk to recover")
-    writer = Writer1(out)
-    writer.open()
-    try:
-        conns: dict[int, Any] = {}
-        for cid, t_ns, body in msgs:
-            conn = conns.get(cid)
-            if conn is None:
-                d = conn_defs[cid]
-                conn = conns[cid] = writer.add_connection(d["topic"], normalize_msgtype(d["type"]), msgdef=d["msgdef"],
-                                                          md5sum=d["md5sum"], latching=d["latching"])
-            writer.write(conn, t_ns, body)
-    finally:
-        writer.close()
-    log.info("recovered %d messages from %s into %s", len(msgs), src, out)
-
-
-def iter_topics(path: str | Path) -> Iterable[tuple[str, int]]:
-    """(topic, message count) of a readable bag, for a quick look (``p3dx-bag-recover --list``)."""
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([Path(path)]) as reader:
-        counts: dict[str, int] = {}
-        for c in reader.connections:
-            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-    return sorted(counts.items())

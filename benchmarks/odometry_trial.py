@@ -3,7 +3,8 @@
 The robot follows a route of random reachable goals through a world, steered from the emulator's true
 pose (the harness, not the estimator, does the driving), while the estimator sees only what the robot
 would: SIPs through the real protocol, and laser scans with noise and dropouts. Used by
-``benchmarks/odometry.py`` and by the tests.
+``benchmarks/odometry.py`` (beside which it lives: it serves the benchmark, not the product) and by the
+localiser's tests.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from scipy import ndimage
 
 from explorer.localisation import Localiser, LocaliserParams
 from explorer.mapping.occupancy import OccupancyGrid
-from p3dx_driver.emulator.arcos_robot import EmulatorConfig, GyroError, OdometryError
+from p3dx_driver.emulator.arcos_robot import (REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, EmulatorConfig, GyroError,
+                                              OdometryError)
 from p3dx_driver.emulator.site import Site
 from p3dx_driver.lasers.scan import Scan
 from p3dx_driver.odometry.frames import between
@@ -25,10 +27,6 @@ from p3dx_driver.robot import P3dxRobot
 from p3dx_driver.sim.world import World
 from p3dx_driver.transport.lockstep import LockstepLink
 
-#: A realistic P3-DX error: 1.5 % differential wheel-radius mismatch and 1 % slip noise per 0.1 s.
-REALISTIC_ODOMETRY_ERROR = OdometryError(left_scale=0.995, right_scale=1.01, slip_std=0.01)
-#: An analog gyro with 0.5 deg/s bias and 0.3 deg/s noise per reading.
-REALISTIC_GYRO = GyroError(bias_deg_s=0.5, noise_deg_s=0.3)
 #: Seconds at rest after connecting, for the driver to learn the gyro's still reading (ARIA waits 2-3 s).
 GYRO_SETTLE_S = 3.0
 
