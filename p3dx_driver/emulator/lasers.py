@@ -1,8 +1,8 @@
 """The emulated scanners, by the laser spec's kind (``rplidar-a2``, ``hokuyo``, ``lms200``, ...): one place
 that turns a kind into a device speaking that scanner's bytes.
 
-Registered with :func:`p3dx_driver.lasers.open_laser.register_lockstep_laser` when the emulator package
-is imported, so ``open_laser("hokuyo:lockstep://")`` gets an emulated scanner while the drivers know
+Registered with :func:`p3dx_driver.lasers.open_laser.register_lockstep_laser` when this module is
+imported (``open_laser`` loads it on the first ``lockstep://`` spec), so ``open_laser("hokuyo:lockstep://")`` gets an emulated scanner while the drivers know
 nothing of the emulator's device classes.
 """
 

@@ -21,6 +21,7 @@ Examples: ``rplidar:/dev/ttyUSB1``, ``rplidar-a2:/dev/ttyUSB1``, ``rplidar-a3:/d
 
 from __future__ import annotations
 
+import importlib
 import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -43,9 +44,11 @@ _HOKUYO = {name.lower(): name for name in MODEL_PREFIXES}
 LOCKSTEP = "lockstep://"
 #: The SICK kinds: one protocol, the LMS291 also on RS-422 at 500 kbaud.
 LMS_KINDS = ("lms200", "lms291")
+#: The module that registers the emulated scanners (loaded on the first ``lockstep://`` spec).
+EMULATOR_LASERS = "p3dx_driver.emulator.lasers"
 #: ``lockstep://`` scanners: (the spec's kind part, baud, fake clock, truth or None) -> a link to an
-#: emulated device. Filled by the emulator (:mod:`p3dx_driver.emulator.lasers`), so the drivers name none
-#: of its device classes.
+#: emulated device. Filled by the emulator's module :data:`EMULATOR_LASERS` when it is imported, so the
+#: drivers name none of its device classes.
 LockstepOpener = Callable[[str, int, FakeClock, Any], Link]
 _LOCKSTEP_LASERS: dict[str, LockstepOpener] = {}
 
@@ -140,7 +143,7 @@ def _emulated(spec: str, kind: str, port: str, baud: int, clock: Clock | None,
     if clock is not None and not isinstance(clock, FakeClock):
         raise ConfigError("a lockstep:// laser needs a FakeClock (or none)")
     if kind not in _LOCKSTEP_LASERS:
-        import p3dx_driver.emulator  # noqa: F401  (importing the emulator registers its scanners)
+        importlib.import_module(EMULATOR_LASERS)  # the emulator registers its scanners on import
     if kind not in _LOCKSTEP_LASERS:
         raise ConfigError(f"no emulated {kind} scanner for {spec!r}")
     return _LOCKSTEP_LASERS[kind](spec.strip().split(":", 1)[0], baud, clock or FakeClock(), range_source)

@@ -26,7 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from p3dx_driver.errors import LaserError, ProtocolError
+from p3dx_driver.errors import LaserError
 from p3dx_driver.lasers.client_base import STALL_TIMEOUT_S, STARTUP_GRACE_S, LaserClient, set_dtr
 from p3dx_driver.lasers.rplidar import protocol as rp
 from p3dx_driver.transport.link import Link
