@@ -1,7 +1,8 @@
 """``p3dx-replay BAG``: the localiser and the global layer run again on a recorded run, to see why it did
 what it did.
 
-The bag's SIPs (``/p3dx/sip``) and scans (``/scan``) go back into the very :class:`~explorer.mission.Mission`
+The bag's SIPs (``/p3dx/sip``) and scans (``/scan``, with ``/p3dx/scan_beams`` where the beams were
+uneven) go back into the very :class:`~explorer.mission.Mission`
 that drove the robot, through a recorded robot and a recorded scanner in place of the serial ports: the
 same localiser, mapping, node memory, IDLE or nearest frontier, policy and supervisor, cycle by cycle,
 each SIP once, each scan at the cycle that took it in (its log time is that cycle's SIP; a bag logged
@@ -20,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -89,6 +91,7 @@ def read_recording(bag: Path) -> Recording:
         offset: int | None = None  # bag ns = offset + round(clock s * 1e9), when the SIPs carry the clock
         scan_clock: dict[int, float] = {}
         scan_log: dict[int, int] = {}  # a scan's header time -> its log time
+        beams: dict[int, Any] = {}  # a scan's header time -> its exact angles and beam times, where logged
         for conn, t_ns, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/p3dx/sip":
@@ -102,6 +105,8 @@ def read_recording(bag: Path) -> Recording:
             elif conn.topic == "/scan":
                 rec.scans[_ns(msg.header)] = msg
                 scan_log[_ns(msg.header)] = t_ns
+            elif conn.topic == "/p3dx/scan_beams":
+                beams[_ns(msg.header)] = msg
             elif conn.topic == "/goal_pose":
                 rec.goals.append((float(msg.pose.position.x), float(msg.pose.position.y)))
             elif conn.topic == "/tf_static":
@@ -128,7 +133,7 @@ def read_recording(bag: Path) -> Recording:
     sips = set(rec.sip_ns)
     if scan_log and all(t in sips for t in scan_log.values()):  # logged when taken in: at its cycle's SIP
         rec.scan_at_cycle = {t: ns for ns, t in scan_log.items()}
-    rec.scans = {ns: _scan(msg, stamps[ns]) for ns, msg in rec.scans.items()}
+    rec.scans = {ns: _scan(msg, stamps[ns], beams.get(ns)) for ns, msg in rec.scans.items()}
     if not rec.goals:
         raise ConfigError(f"{bag}: no /goal_pose: the goal the run was given is not in the bag")
     return rec
@@ -154,11 +159,17 @@ def _state(m, stamp: float) -> RobotState:  # type: ignore[no-untyped-def]
                       int(getattr(m, "odometry_epoch", 0)))
 
 
-def _scan(m, stamp: float) -> Scan:  # type: ignore[no-untyped-def]
+def _scan(m, stamp: float, beams=None) -> Scan:  # type: ignore[no-untyped-def]
+    """The scan a ``LaserScan`` holds: its angles and beam times evenly spaced, or exactly as the stack had
+    them where the bag logged them (``/p3dx/scan_beams``, for scanners with uneven beams)."""
     ranges = np.asarray(m.ranges, dtype=float)
     n = ranges.size
-    angles = m.angle_min + m.angle_increment * np.arange(n)
-    beam_times = m.time_increment * np.arange(n) if m.time_increment > 0 else np.zeros(0)
+    if beams is not None and len(beams.angles) == n:
+        angles = np.asarray(beams.angles, dtype=float)
+        beam_times = np.asarray(beams.beam_times, dtype=float)
+    else:
+        angles = m.angle_min + m.angle_increment * np.arange(n)
+        beam_times = m.time_increment * np.arange(n) if m.time_increment > 0 else np.zeros(0)
     intensities = np.asarray(m.intensities, dtype=float)
     return Scan(stamp, angles, ranges, float(m.range_min), float(m.range_max),
                 intensities if intensities.size == n else np.zeros(0), float(m.scan_time), beam_times)

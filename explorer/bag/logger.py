@@ -73,7 +73,6 @@ class BagLogger:
         self._last_flush = 0.0
         self._flush_ok = True
         self._closed = False
-        self._warned_uneven = False
         #: Messages written so far, per topic.
         self.counts: dict[str, int] = {}
         #: Serialised payload bytes written so far (before compression).
@@ -239,27 +238,30 @@ class BagLogger:
                                                 range=float(r.range_m)))
 
     def scan(self, scan: Scan, *, frame: str = "laser", received: float | None = None) -> None:
-        """``/scan``: one sweep. Angles are taken as evenly spaced from the first to the last beam.
-        ``header.stamp`` is the sweep's first beam; the log time is ``received`` (when the stack took the
-        scan in: the SIP of that cycle, as ROS logs a message when it arrives), or the stamp without it."""
+        """``/scan``: one sweep, its angles evenly spaced from the first beam to the last. ``header.stamp``
+        is the sweep's first beam; the log time is ``received`` (when the stack took the scan in: the SIP of
+        that cycle, as ROS logs a message when it arrives), or the stamp without it. Where the even spacing
+        misplaces a beam's angle or time (an RPLIDAR's beams are uneven), ``/p3dx/scan_beams`` holds them as
+        they were, at the same times."""
         n = scan.ranges.size
         a0 = float(scan.angles[0]) if n else 0.0
         a1 = float(scan.angles[-1]) if n else 0.0
         inc = (a1 - a0) / (n - 1) if n > 1 else 0.0
-        if n > 2 and not self._warned_uneven:
-            err = float(np.max(np.abs(scan.angles - (a0 + inc * np.arange(n)))))
-            if err > 0.5 * abs(inc):
-                self._warned_uneven = True
-                log.warning("scan angles are not evenly spaced (off by up to %.4f rad); LaserScan assumes they are", err)
+        t_inc = _time_increment(scan, inc)
         t = self.to_ns(scan.stamp)
+        header = self._header(t, frame)
         msg = self._make(
-            "sensor_msgs/msg/LaserScan", header=self._header(t, frame), angle_min=a0, angle_max=a1,
-            angle_increment=inc,
-            time_increment=_time_increment(scan, inc), scan_time=float(scan.scan_time),
+            "sensor_msgs/msg/LaserScan", header=header, angle_min=a0, angle_max=a1, angle_increment=inc,
+            time_increment=t_inc, scan_time=float(scan.scan_time),
             range_min=float(scan.range_min), range_max=float(scan.range_max),
             ranges=np.ascontiguousarray(scan.ranges, dtype="<f4"),
             intensities=np.ascontiguousarray(scan.intensities, dtype="<f4"))
-        self._write("/scan", t if received is None else self.to_ns(received), msg)
+        log_t = t if received is None else self.to_ns(received)
+        self._write("/scan", log_t, msg)
+        if _uneven(scan, a0, inc, t_inc):
+            self._write("/p3dx/scan_beams", log_t, self._make(
+                "p3dx_msgs/msg/ScanBeams", header=header, angles=np.ascontiguousarray(scan.angles, dtype="<f8"),
+                beam_times=np.ascontiguousarray(scan.beam_times, dtype="<f8")))
 
     def odometry(self, stamp: float, odom_pose: Pose2, *, velocity: tuple[float, float] = (0.0, 0.0),
                  pose_covariance: Sequence[float] | None = None,
@@ -549,6 +551,20 @@ def _close_quietly(writer: Any) -> None:
                 f.close()
         except Exception:  # the same full disk
             pass
+
+
+#: How far (rad, s) LaserScan's evenly spaced angles and times may lie from a scan's own before the bag
+#: also logs them exactly: well above float32's rounding of the even ones (~1e-7 at 2 rad).
+UNEVEN_RAD = 1e-6
+UNEVEN_S = 1e-6
+
+
+def _uneven(scan: Scan, a0: float, inc: float, t_inc: float) -> bool:
+    """Whether LaserScan's evenly spaced angles (or times, where the scan has its own) misplace a beam."""
+    k = np.arange(scan.ranges.size)
+    if k.size > 2 and float(np.max(np.abs(scan.angles - (a0 + inc * k)))) > UNEVEN_RAD:
+        return True
+    return scan.beam_times.size > 2 and float(np.max(np.abs(scan.beam_times - t_inc * k))) > UNEVEN_S
 
 
 def _time_increment(scan: Scan, inc: float) -> float:

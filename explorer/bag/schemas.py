@@ -59,6 +59,13 @@ uint16[] sonar_range_mm
 int32 odometry_epoch   # controller resets seen before this SIP: x, y, yaw of different epochs are not comparable
 float64 clock_s        # the stack's clock at this SIP, exactly as it was (header.stamp is rounded to ns)
 """,
+    "p3dx_msgs/msg/ScanBeams": """\
+# The beams of the /scan with the same header, exactly, where LaserScan's even spacing cannot hold them
+# (an RPLIDAR's angles and times are uneven): what the stack saw, for a replay to see it too.
+std_msgs/Header header
+float64[] angles       # rad, laser frame, one per /scan range
+float64[] beam_times   # s after header.stamp, one per range; empty when the driver gives none
+""",
     "p3dx_msgs/msg/SafetyEvent": """\
 # One override of the policy's action by the safety supervisor.
 std_msgs/Header header
@@ -100,6 +107,7 @@ TOPICS: dict[str, str] = {
     "/explorer/nodes": "visualization_msgs/msg/MarkerArray",
     "/explorer/pois": "visualization_msgs/msg/MarkerArray",
     "/p3dx/sip": "p3dx_msgs/msg/Sip",
+    "/p3dx/scan_beams": "p3dx_msgs/msg/ScanBeams",
     "/safety/events": "p3dx_msgs/msg/SafetyEvent",
     "/explorer/cycle_time": "p3dx_msgs/msg/CycleTime",
     "/ground_truth/odom": "nav_msgs/msg/Odometry",

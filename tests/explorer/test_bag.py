@@ -32,6 +32,8 @@ EPOCH = 1_700_000_000_000_000_000
 MOUNT = (0.16, 0.01, 0.02)
 CYCLES = 30  # 3 s at 10 Hz
 ANGLES = np.linspace(-math.pi / 2, math.pi / 2, 361)
+#: An RPLIDAR-like sweep: its beams up to 0.1 deg off the even spacing, which a LaserScan cannot hold.
+UNEVEN = ANGLES + 0.002 * np.sin(np.arange(ANGLES.size))
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -86,7 +88,7 @@ def write_all_topics(path: Path, fmt: str = "mcap", distro: str = "humble") -> B
             wall.t = t
             bag.sip(_state(t, i))
             bag.sonar(t, (SonarReading(i % 16, math.inf if i % 4 == 0 else 0.5 + 0.01 * i, 0.069, 0.136, math.pi / 2),))
-            bag.scan(Scan(t - 0.02, ANGLES, _ranges(i), 0.02, 30.0))
+            bag.scan(Scan(t - 0.02, UNEVEN if i % 2 else ANGLES, _ranges(i), 0.02, 30.0))
             odom = (0.1 * i, 0.0, 0.01 * i)
             bag.odometry(t, odom, velocity=(0.3, 0.1), pose_covariance=_cov(0.01), twist_covariance=_cov(0.02))
             bag.fused_pose(PoseEstimate(t, 0.1 * i + 0.05, 0.02, 0.01 * i, 0.3, 0.1, _cov(0.03), _cov(0.04)))
@@ -131,6 +133,11 @@ def _stamp(msg: object) -> int:
 def _check_messages(msgs: dict[str, list[tuple[int, object]]]) -> None:
     assert set(msgs) == set(TOPICS)
     assert len(msgs["/scan"]) == CYCLES and len(msgs["/map"]) == 4 and len(msgs["/safety/events"]) == 3
+    # the uneven sweeps (odd cycles), and only they, have their exact angles beside them, at the same times
+    scans = {t: m for t, m in msgs["/scan"]}
+    assert len(msgs["/p3dx/scan_beams"]) == CYCLES // 2
+    for t, beams in msgs["/p3dx/scan_beams"]:
+        assert _stamp(beams) == _stamp(scans[t]) and np.array_equal(beams.angles, UNEVEN)  # type: ignore[attr-defined]
     (t_static, tf_static), = msgs["/tf_static"]
     (tr,) = tf_static.transforms  # type: ignore[attr-defined]
     assert (tr.header.frame_id, tr.child_frame_id) == ("base_link", "laser")

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from rosbags.highlevel import AnyReader
 
 from explorer.bag import BagLogger
 
@@ -16,13 +17,17 @@ CLI = [sys.executable, "-c", "from explorer.cli import main; main()"]
 REPLAY = [sys.executable, "-c", "from explorer.replay_cli import main; main()"]
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A dry run with the Hokuyo (evenly spaced beams: a LaserScan holds them exactly)."""
+@pytest.fixture(scope="module", params=["hokuyo", "rplidar"])
+def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A dry run with the Hokuyo (evenly spaced beams: a LaserScan holds them exactly) or the RPLIDAR (uneven
+    beams, logged exactly beside each /scan on /p3dx/scan_beams)."""
     run = tmp_path_factory.mktemp("run")
-    proc = subprocess.run([*CLI, "--emulator", "--world", "simple_rooms", "--laser", "hokuyo", "--report", str(run)],
+    proc = subprocess.run([*CLI, "--emulator", "--world", "simple_rooms", "--laser", request.param, "--report", str(run)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
+    with AnyReader([run / "bag"]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts.get("/p3dx/scan_beams", 0) == (counts["/scan"] if request.param == "rplidar" else 0)
     return run
 
 
