@@ -33,8 +33,8 @@ Topics and frames (REP-103 units, REP-105 frames ``map -> odom -> base_link -> l
     /explorer/pois              visualization_msgs/msg/MarkerArray map; POIs found this cycle (orange)
     /p3dx/sip                   p3dx_msgs/msg/Sip                 base_link; one SIP: SI fields + raw ARCOS
     /p3dx/scan_beams            p3dx_msgs/msg/ScanBeams           laser; beside a /scan whose beams LaserScan's
-                                                                  even spacing misplaces: the exact angles
-                                                                  and beam times (same header, same time)
+                                                                  even spacing misplaces: its angles and
+                                                                  beam times as the driver gave them
     /safety/events              p3dx_msgs/msg/SafetyEvent         base_link; rule, policy action, command
     /explorer/cycle_time        p3dx_msgs/msg/CycleTime           base_link; one cycle's compute (s)
     /ground_truth/odom          nav_msgs/msg/Odometry             emulator only: true pose (map frame)

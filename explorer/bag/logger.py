@@ -242,7 +242,7 @@ class BagLogger:
         is the sweep's first beam; the log time is ``received`` (when the stack took the scan in: the SIP of
         that cycle, as ROS logs a message when it arrives), or the stamp without it. Where the even spacing
         misplaces a beam's angle or time (an RPLIDAR's beams are uneven), ``/p3dx/scan_beams`` holds them as
-        they were, at the same times."""
+        the driver gave them (to LaserScan's float32), at the same times."""
         n = scan.ranges.size
         a0 = float(scan.angles[0]) if n else 0.0
         a1 = float(scan.angles[-1]) if n else 0.0
@@ -260,8 +260,8 @@ class BagLogger:
         self._write("/scan", log_t, msg)
         if _uneven(scan, a0, inc, t_inc):
             self._write("/p3dx/scan_beams", log_t, self._make(
-                "p3dx_msgs/msg/ScanBeams", header=header, angles=np.ascontiguousarray(scan.angles, dtype="<f8"),
-                beam_times=np.ascontiguousarray(scan.beam_times, dtype="<f8")))
+                "p3dx_msgs/msg/ScanBeams", header=header, angles=np.ascontiguousarray(scan.angles, dtype="<f4"),
+                beam_times=np.ascontiguousarray(scan.beam_times, dtype="<f4")))
 
     def odometry(self, stamp: float, odom_pose: Pose2, *, velocity: tuple[float, float] = (0.0, 0.0),
                  pose_covariance: Sequence[float] | None = None,

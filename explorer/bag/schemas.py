@@ -60,11 +60,11 @@ int32 odometry_epoch   # controller resets seen before this SIP: x, y, yaw of di
 float64 clock_s        # the stack's clock at this SIP, exactly as it was (header.stamp is rounded to ns)
 """,
     "p3dx_msgs/msg/ScanBeams": """\
-# The beams of the /scan with the same header, exactly, where LaserScan's even spacing cannot hold them
-# (an RPLIDAR's angles and times are uneven): what the stack saw, for a replay to see it too.
+# The beams of the /scan with the same header where LaserScan's even spacing cannot hold them (an RPLIDAR's
+# angles and times are uneven): each as the driver gave it, to LaserScan's float32, for a replay to see it too.
 std_msgs/Header header
-float64[] angles       # rad, laser frame, one per /scan range
-float64[] beam_times   # s after header.stamp, one per range; empty when the driver gives none
+float32[] angles       # rad, laser frame, one per /scan range
+float32[] beam_times   # s after header.stamp, one per range; empty when the driver gives none
 """,
     "p3dx_msgs/msg/SafetyEvent": """\
 # One override of the policy's action by the safety supervisor.

@@ -137,7 +137,7 @@ def _check_messages(msgs: dict[str, list[tuple[int, object]]]) -> None:
     scans = {t: m for t, m in msgs["/scan"]}
     assert len(msgs["/p3dx/scan_beams"]) == CYCLES // 2
     for t, beams in msgs["/p3dx/scan_beams"]:
-        assert _stamp(beams) == _stamp(scans[t]) and np.array_equal(beams.angles, UNEVEN)  # type: ignore[attr-defined]
+        assert _stamp(beams) == _stamp(scans[t]) and np.array_equal(beams.angles, UNEVEN.astype(np.float32))  # type: ignore[attr-defined]
     (t_static, tf_static), = msgs["/tf_static"]
     (tr,) = tf_static.transforms  # type: ignore[attr-defined]
     assert (tr.header.frame_id, tr.child_frame_id) == ("base_link", "laser")
