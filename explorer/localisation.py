@@ -55,6 +55,15 @@ class LocaliserParams:
     warmup_scans: int = 1
     #: Fold each scan into the grid at the fused pose. Off when something else maps (the GDAE step does).
     update_map: bool = True
+    #: Map a scan only once the robot is this far (m) or this much turned (rad) from where it mapped the
+    #: last one (every scan until it first moves). A robot that stands or rocks on the spot otherwise folds hundreds of
+    #: scans of one view into the map at a pose that the matcher then aligns to that same map: any bias
+    #: ratchets (measured: 11 deg of heading in 80 s of rocking, odometry steady, every match accepted,
+    #: and a false arrival 4 m off). Cartographer's motion filter and gmapping's linear/angularUpdate are
+    #: the same rule; their larger steps (0.2 m and more) cost realistic dev SPL 0.809 to 0.782 here,
+    #: these small ones 0.809 to 0.803 (a scan or two in three still mapped at cruising speed).
+    map_min_travel_m: float = 0.05
+    map_min_turn_rad: float = 0.03
     #: Above this yaw rate (rad/s) a 10 Hz sweep is smeared by more than about 2 degrees: a scan without
     #: beam times (which cannot be deskewed) is then neither matched nor mapped.
     max_match_turn_rad_s: float = 0.35
@@ -189,6 +198,7 @@ class Localiser:
         self.last_sweep: Sweep | None = None
         #: Scans matched but not yet mapped, with the pose to map them at (see :meth:`maintain`).
         self._pending: list[tuple[Scan, Pose2]] = []
+        self._last_mapped: Pose2 | None = None
         self._last_scan_t: float | None = None
         self.scans_invalid = 0
         self.scans_out_of_order = 0
@@ -315,10 +325,19 @@ class Localiser:
                 self.matches_rejected += 1
                 self._recent.append(None)
         self._last_scan_t = scan.stamp
-        if self.params.update_map and not turning:
+        if self.params.update_map and not turning and self._moved_since_mapped(at):
             self._pending.append((scan, at))
+            self._last_mapped = at
         self.last_sweep = Sweep(raw, scan, points, at)
         return result
+
+    def _moved_since_mapped(self, at: Pose2) -> bool:
+        """Whether a scan taken at ``at`` is far enough from the last one mapped to be mapped too."""
+        last, p = self._last_mapped, self.params
+        if last is None or self._scans <= p.warmup_scans or self.travelled_m < p.map_min_travel_m:
+            return True  # before the robot first moves its pose is the start by definition: every scan helps
+        turned = abs((at[2] - last[2] + math.pi) % (2 * math.pi) - math.pi)
+        return math.hypot(at[0] - last[0], at[1] - last[1]) >= p.map_min_travel_m or turned >= p.map_min_turn_rad
 
     def _gate_weak_axis(self, result: MatchResult, at: Pose2) -> MatchResult:
         """``result`` (accepted, at the sweep's middle where the prediction was ``at``), or the same match

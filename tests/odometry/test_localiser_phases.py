@@ -88,3 +88,53 @@ def test_scans_swept_in_a_fast_turn_are_matched_and_mapped() -> None:
     assert math.degrees(true_yaw) > 170 or math.degrees(true_yaw) < -150  # it did turn some 200 degrees
     assert in_turn >= 10
     assert abs(math.degrees(math.remainder(loc.pose[2] - true_yaw, math.tau))) < 0.5
+
+
+def test_a_robot_rocking_on_the_spot_maps_its_view_once_per_motion_step_and_keeps_its_heading() -> None:
+    """Through the lockstep byte path, with a real robot's gyro and wheel errors: 60 s of rocking 0.1 m
+    back and forth, as the policy does when it is boxed in. A scan is mapped only once the robot has moved
+    ``map_min_travel_m`` or turned ``map_min_turn_rad`` since the last one mapped; mapping every scan of
+    the one view is what let the heading ratchet against the map it had just drawn (building_7000029:
+    11 deg in 80 s of rocking, every match accepted, a false arrival 4 m from the goal)."""
+    from p3dx_driver.clock import FakeClock
+    from p3dx_driver.emulator.arcos_robot import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, EmulatorConfig
+    from p3dx_driver.emulator.site import Site
+    from p3dx_driver.lasers.open_laser import open_laser
+    from p3dx_driver.odometry.frames import between
+    from p3dx_driver.robot import P3dxRobot
+    from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
+    from p3dx_driver.sim.world import World
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    grid = np.full((60, 200), FREE, dtype=np.int8)  # a 10 x 3 m corridor end: weak along its length
+    grid[[0, -1], :] = OCCUPIED
+    grid[:, 0] = OCCUPIED
+    world = World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
+    site = Site(world, EmulatorConfig(start_pose=(1.2, 1.5, 0.3), odometry_error=REALISTIC_ODOMETRY_ERROR,
+                                      gyro=REALISTIC_GYRO, seed=3))
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
+    laser.start()
+    p = robot.params
+    loc = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad))
+    robot.enable_motors(True)
+    scans, start_version = 0, None
+    for k in range(650):  # 5 s still, then 60 s of 1 s forward, 1 s back
+        loc.on_state(robot.read_state())
+        scan = laser.poll()
+        if scan is not None:
+            loc.on_scan(scan)
+            scans += 1
+            if k == 50:
+                start_version = loc.grid.version
+        robot.drive(0.0 if k < 50 else (0.1 if (k // 10) % 2 else -0.1), 0.0)
+    laser.close()
+    robot.close()
+    assert start_version is not None and scans > 550
+    mapped = loc.grid.version - start_version
+    assert mapped < 0.25 * (scans - 50), (mapped, scans)  # not every scan of the one view
+    tx, ty, tyaw = between((1.2, 1.5, 0.3), site.robot.true_pose)  # the truth in the start frame
+    assert abs(math.degrees(math.remainder(loc.pose[2] - tyaw, math.tau))) < 1.0
+    assert math.hypot(loc.pose[0] - tx, loc.pose[1] - ty) < 0.1
