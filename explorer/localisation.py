@@ -60,8 +60,8 @@ class LocaliserParams:
     #: scans of one view into the map at a pose that the matcher then aligns to that same map: any bias
     #: ratchets (measured: 11 deg of heading in 80 s of rocking, odometry steady, every match accepted,
     #: and a false arrival 4 m off). Cartographer's motion filter and gmapping's linear/angularUpdate are
-    #: the same rule; their larger steps (0.2 m and more) cost realistic dev SPL 0.809 to 0.782 here,
-    #: these small ones 0.809 to 0.803 (a scan or two in three still mapped at cruising speed).
+    #: the same rule; their larger steps (0.2 m and more) cost realistic dev SPL 0.809 to 0.782 here.
+    #: These small ones leave nearly every scan mapped at cruising speed (5 cm a scan at 0.5 m/s).
     map_min_travel_m: float = 0.05
     map_min_turn_rad: float = 0.03
     #: Above this yaw rate (rad/s) a 10 Hz sweep is smeared by more than about 2 degrees: a scan without
