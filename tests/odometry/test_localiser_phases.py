@@ -26,6 +26,28 @@ def _room_scan(t: float, half: float = 2.0) -> Scan:
     return Scan(t, a, r, 0.15, 12.0, scan_time=0.1)
 
 
+def _lockstep_rig(grid: np.ndarray, config):  # type: ignore[no-untyped-def]
+    """An emulated robot in a 0.05 m map, its RPLIDAR scanning and its motors on, over the lockstep byte
+    path; and a localiser with the robot's laser mount. ``(site, robot, laser, localiser)``."""
+    from p3dx_driver.clock import FakeClock
+    from p3dx_driver.emulator.site import Site
+    from p3dx_driver.lasers.open_laser import open_laser
+    from p3dx_driver.robot import P3dxRobot
+    from p3dx_driver.sim.map_file import OccupancyMap
+    from p3dx_driver.sim.world import World
+    from p3dx_driver.transport.lockstep import LockstepLink
+
+    site = Site(World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0))), config)
+    clock = FakeClock()
+    robot = P3dxRobot(LockstepLink(site.robot, clock))
+    robot.handshake()
+    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
+    laser.start()
+    p = robot.params
+    robot.enable_motors(True)
+    return site, robot, laser, Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad))
+
+
 def test_match_scan_leaves_the_map_to_maintain() -> None:
     grid = OccupancyGrid()
     loc = Localiser(grid, (0.0, 0.0, 0.0))
@@ -49,29 +71,15 @@ def test_scans_swept_in_a_fast_turn_are_matched_and_mapped() -> None:
     Why: the first match after a turn that was left to odometry meets a map drawn from a few scans seen
     from elsewhere, and can be a degree off; the map then keeps that error (measured: building_7000028
     task 0 arrived 0.90 m from the goal by a 1.5 degree heading error from its first turn)."""
-    from p3dx_driver.clock import FakeClock
     from p3dx_driver.emulator.arcos_robot import EmulatorConfig
-    from p3dx_driver.emulator.site import Site
-    from p3dx_driver.lasers.open_laser import open_laser
-    from p3dx_driver.robot import P3dxRobot
-    from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
-    from p3dx_driver.sim.world import World
-    from p3dx_driver.transport.lockstep import LockstepLink
+    from p3dx_driver.sim.map_file import FREE, OCCUPIED
 
     grid = np.full((100, 140), FREE, dtype=np.int8)  # 7 x 5 m with a wall stub and a pillar
     grid[[0, -1], :] = OCCUPIED
     grid[:, [0, -1]] = OCCUPIED
     grid[0:40, 90:94] = OCCUPIED
     grid[70:76, 30:36] = OCCUPIED
-    site = Site(World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0))), EmulatorConfig(start_pose=(2.5, 2.5, 0.0)))
-    clock = FakeClock()
-    robot = P3dxRobot(LockstepLink(site.robot, clock))
-    robot.handshake()
-    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
-    laser.start()
-    p = robot.params
-    loc = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad))
-    robot.enable_motors(True)
+    site, robot, laser, loc = _lockstep_rig(grid, EmulatorConfig(start_pose=(2.5, 2.5, 0.0)))
     in_turn = 0
     for k in range(80):  # 2 s still, 3.5 s turning, 2.5 s to stop and settle
         state = robot.read_state()
@@ -96,30 +104,16 @@ def test_a_robot_rocking_on_the_spot_maps_its_view_once_per_motion_step_and_keep
     ``map_min_travel_m`` or turned ``map_min_turn_rad`` since the last one mapped; mapping every scan of
     the one view is what let the heading ratchet against the map it had just drawn (building_7000029:
     11 deg in 80 s of rocking, every match accepted, a false arrival 4 m from the goal)."""
-    from p3dx_driver.clock import FakeClock
     from p3dx_driver.emulator.arcos_robot import REALISTIC_GYRO, REALISTIC_ODOMETRY_ERROR, EmulatorConfig
-    from p3dx_driver.emulator.site import Site
-    from p3dx_driver.lasers.open_laser import open_laser
     from p3dx_driver.odometry.frames import between
-    from p3dx_driver.robot import P3dxRobot
-    from p3dx_driver.sim.map_file import FREE, OCCUPIED, OccupancyMap
-    from p3dx_driver.sim.world import World
-    from p3dx_driver.transport.lockstep import LockstepLink
+    from p3dx_driver.sim.map_file import FREE, OCCUPIED
 
     grid = np.full((60, 200), FREE, dtype=np.int8)  # a 10 x 3 m corridor end: weak along its length
     grid[[0, -1], :] = OCCUPIED
     grid[:, 0] = OCCUPIED
-    world = World.from_map(OccupancyMap(grid, 0.05, (0.0, 0.0, 0.0)))
-    site = Site(world, EmulatorConfig(start_pose=(1.2, 1.5, 0.3), odometry_error=REALISTIC_ODOMETRY_ERROR,
-                                      gyro=REALISTIC_GYRO, seed=3))
-    clock = FakeClock()
-    robot = P3dxRobot(LockstepLink(site.robot, clock))
-    robot.handshake()
-    laser = open_laser("rplidar:lockstep://", clock=clock, range_source=site.laser_source(12.0))
-    laser.start()
-    p = robot.params
-    loc = Localiser(OccupancyGrid(), (p.laser_x_m, p.laser_y_m, p.laser_th_rad))
-    robot.enable_motors(True)
+    site, robot, laser, loc = _lockstep_rig(grid, EmulatorConfig(start_pose=(1.2, 1.5, 0.3),
+                                                               odometry_error=REALISTIC_ODOMETRY_ERROR,
+                                                               gyro=REALISTIC_GYRO, seed=3))
     scans, start_version = 0, None
     for k in range(650):  # 5 s still, then 60 s of 1 s forward, 1 s back
         loc.on_state(robot.read_state())
