@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import struct
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -106,7 +107,8 @@ def _recover_mcap(src: Path, out: Path) -> None:
                             offered_qos_profiles=parse_qos(qos) if qos else [])
                     writer.write(conn, message.log_time, message.data)
                     count += 1
-            except (McapError, EOFError, ValueError, OSError) as exc:  # the truncated tail
+            except (McapError, EOFError, ValueError, OSError, struct.error) as exc:  # the truncated tail
+                # (a record cut inside its length field fails in struct.unpack, which is no ValueError)
                 log.info("%s: stopped at the truncated tail after %d messages (%s)", src, count, exc)
     finally:
         writer.close()

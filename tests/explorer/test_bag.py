@@ -433,3 +433,23 @@ def test_recover_refuses_what_is_not_a_bag(tmp_path: Path, capsys: pytest.Captur
     assert "p3dx-bag-recover" in capsys.readouterr().err
     with pytest.raises(BagError):
         recover_bag(tmp_path / "missing")
+
+
+def test_a_bag_cut_at_any_byte_recovers_or_says_why(mcap_bag: tuple[Path, BagLogger], tmp_path: Path) -> None:
+    """A full disk cuts the file wherever the write stopped. Cut inside a record's length field, the MCAP
+    reader fails in ``struct.unpack`` (not a ValueError): recovery must keep what came before, or say in
+    a BagError that nothing could be kept, never raise anything else."""
+    path, _ = mcap_bag
+    (mcap,) = path.glob("*.mcap")
+    data = mcap.read_bytes()
+    kept = 0
+    for k, cut in enumerate(np.linspace(200, len(data) - 1, 40).astype(int)):
+        cut_file = tmp_path / f"cut{k}.mcap"
+        cut_file.write_bytes(data[:cut])
+        try:
+            out = recover_bag(cut_file)
+        except BagError:
+            continue
+        with AnyReader([out]) as reader:
+            kept += reader.message_count > 0
+    assert kept >= 20  # most cuts leave whole chunks before them
