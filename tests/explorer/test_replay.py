@@ -18,9 +18,9 @@ REPLAY = [sys.executable, "-c", "from explorer.replay_cli import main; main()"]
 
 
 @pytest.fixture(scope="module", params=["hokuyo", "rplidar"])
-def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A dry run with the Hokuyo (evenly spaced beams: a LaserScan holds them exactly) or the RPLIDAR (uneven
-    beams, logged exactly beside each /scan on /p3dx/scan_beams)."""
+def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path]:
+    """(laser, run directory) of a dry run with the Hokuyo (evenly spaced beams: a LaserScan holds them
+    exactly) or the RPLIDAR (uneven beams, logged exactly beside each /scan on /p3dx/scan_beams)."""
     run = tmp_path_factory.mktemp("run")
     proc = subprocess.run([*CLI, "--emulator", "--world", "simple_rooms", "--laser", request.param, "--report", str(run)],
                           capture_output=True, text=True, timeout=600)
@@ -28,22 +28,27 @@ def recorded(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
     with AnyReader([run / "bag"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts.get("/p3dx/scan_beams", 0) == (counts["/scan"] if request.param == "rplidar" else 0)
-    return run
+    return request.param, run
 
 
-def test_a_replay_reproduces_the_recorded_decisions_and_is_deterministic(recorded: Path, tmp_path: Path) -> None:
+def test_a_replay_reproduces_the_recorded_decisions_and_is_deterministic(recorded: tuple[str, Path],
+                                                                         tmp_path: Path) -> None:
+    """Each laser's bag replays the same throughout; the Hokuyo's is replayed twice, to the same report.
+    (A replay that matches the recording decision for decision is deterministic in its decisions
+    already; the second run checks the whole report, which a second laser would not add to.)"""
+    laser, run = recorded
     outs = []
-    for k in range(2):
+    for k in range(2 if laser == "hokuyo" else 1):
         out = tmp_path / f"replay{k}"
-        proc = subprocess.run([*REPLAY, str(recorded / "bag"), "--report", str(out)], capture_output=True, text=True,
+        proc = subprocess.run([*REPLAY, str(run / "bag"), "--report", str(out)], capture_output=True, text=True,
                               timeout=600)
         assert proc.returncode == 0, proc.stderr
         assert "the same throughout" in proc.stdout, proc.stdout
         outs.append(json.loads((out / "replay.json").read_text()))
-    assert outs[0] == outs[1]  # deterministic
+    assert all(out == outs[0] for out in outs)  # deterministic
     comparison = outs[0]
     assert comparison["first_difference"] is None and comparison["compared"] > 100
-    live = json.loads((recorded / "summary.json").read_text())
+    live = json.loads((run / "summary.json").read_text())
     again = json.loads((tmp_path / "replay0" / "summary.json").read_text())
     assert again["outcome"] == live["outcome"] == "reached"  # the replayed mission claims the same arrival
 

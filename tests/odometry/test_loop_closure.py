@@ -108,12 +108,17 @@ def test_a_loop_driven_twice(closure: bool) -> None:
     With loop closure the error where the loop began is under 0.1 m on the second pass and the south
     wall is one wall; without it the error there is over 0.15 m (0.25 m measured). Before the matcher's
     weak-axis gate the run without closure also showed the south wall twice in places (3 or more
-    columns); it drifts too little for that now, so the wall count is asserted with the closure only."""
+    columns); it drifts too little for that now, so the wall count is asserted with the closure only.
+
+    The run without closure stops once it is back at the start (one lap and 5 m): the error it is
+    judged on is the error on return, which a second lap would only add to, and the lap it saves is
+    half the suite's slowest test."""
     world, route = corridor_loop(24.0, 14.0, seed=1)
     params = LocaliserParams() if closure else LocaliserParams(closure=None)
-    res = run_trial(world, (*route[0], 0.0), 2 * 68.0 + 5.0, seed=1, route=[route[0]] + route[1:] * 2,
+    laps = 2 if closure else 1
+    res = run_trial(world, (*route[0], 0.0), laps * 68.0 + 5.0, seed=1, route=[route[0]] + route[1:] * laps,
                     range_noise_m=0.015, dropout=0.01, localiser_params=params)
-    assert res.distance_m > 125.0
+    assert res.distance_m > laps * 62.5
     error = np.hypot(*(res.fused[:, 1:3] - res.truth[:, 1:3]).T)
     travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(res.truth[:, 1:3], axis=0).T))])
     second_pass = (np.hypot(*res.truth[:, 1:3].T) < 0.5) & (travelled > 60.0)
