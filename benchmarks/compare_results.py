@@ -1,6 +1,6 @@
 """Do two campaigns agree run for run? ``python benchmarks/compare_results.py A/results.jsonl B/results.jsonl``
 matches the runs by key and compares reached, SPL and path length
-(:data:`explorer.campaign_summary.SAME_RUN_FIELDS`); the campaign tests run it on the same missions on local workers
+(:data:`explorer.campaign_summary.SAME_RUN_FIELDS`); CI runs it on the same two missions on local workers
 and on a local Ray instance. Prints one JSON object (``runs``, ``same``, ``differences``); exit code 0 when
 they agree, 1 when they do not or a file cannot be read (one line on stderr).
 """
