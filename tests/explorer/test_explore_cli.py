@@ -15,15 +15,28 @@ from rosbags.highlevel import AnyReader
 CLI = [sys.executable, "-m", "explorer.cli"]
 
 
-def test_dry_run_reaches_the_embedded_goal_and_logs_everything(tmp_path: Path) -> None:
-    proc = subprocess.run([*CLI, "--emulator", "--report", str(tmp_path)], capture_output=True, text=True, timeout=300)
+@pytest.fixture(scope="module")
+def dry_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess, Path, Path]:
+    """(process, working directory, run directory) of the README's first command, ``p3dx-explore
+    --emulator`` with no other option, run in an empty working directory: every check of a default dry
+    run reads this one run."""
+    work = tmp_path_factory.mktemp("work")
+    proc = subprocess.run([*CLI, "--emulator"], cwd=work, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    (run,) = (work / "runs").iterdir()
+    return proc, work, run
+
+
+def test_dry_run_reaches_the_embedded_goal_and_logs_everything(
+        dry_run: tuple[subprocess.CompletedProcess, Path, Path]) -> None:
+    proc, work, run = dry_run
+    summary = json.loads((run / "summary.json").read_text())
     assert summary["success"] is True
     assert summary["collisions_source"] == "ground_truth"
     assert summary["goal_frame"].startswith("map") and len(summary["goal_world_frame"]) == 2  # both frames
-    assert f"report: {tmp_path}/" in proc.stdout and f"bag:    {tmp_path / 'bag'}" in proc.stdout
-    with AnyReader([tmp_path / "bag"]) as reader:
+    shown = run.relative_to(work)  # printed as the user gave it: relative to the working directory
+    assert f"report: {shown}/" in proc.stdout and f"bag:    {shown / 'bag'}" in proc.stdout, proc.stdout
+    with AnyReader([run / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
         assert {"/scan", "/odom", "/tf", "/tf_static", "/cmd_vel", "/map", "/goal_pose", "/ground_truth/odom"} <= topics
         logged = sum(c.msgcount for c in reader.connections if c.topic == "/ground_truth/collisions")
@@ -33,11 +46,11 @@ def test_dry_run_reaches_the_embedded_goal_and_logs_everything(tmp_path: Path) -
         assert reader.deserialize(first[2], first[0].msgtype).header.frame_id == "laser"
     from mcap.reader import make_reader
 
-    (mcap_file,) = (tmp_path / "bag").glob("*.mcap")
+    (mcap_file,) = (run / "bag").glob("*.mcap")
     with open(mcap_file, "rb") as f:
         header = make_reader(f).get_header()
         assert header.profile == "ros2"
-    assert (tmp_path / "map.yaml").exists() and (tmp_path / "report.png").stat().st_size > 10_000
+    assert (run / "map.yaml").exists() and (run / "report.png").stat().st_size > 10_000
 
 
 def test_ctrl_c_stops_the_robot_and_finalises_the_bag(tmp_path: Path) -> None:
@@ -56,16 +69,12 @@ def test_ctrl_c_stops_the_robot_and_finalises_the_bag(tmp_path: Path) -> None:
         assert reader.message_count > 0
 
 
-def test_a_run_writes_nothing_outside_its_run_directory(tmp_path: Path) -> None:
+def test_a_run_writes_nothing_outside_its_run_directory(dry_run: tuple[subprocess.CompletedProcess, Path, Path]) -> None:
     """The default run directory (runs/<timestamp> under the working directory) holds the report and the
     bag; nothing else appears in the working directory."""
-    work = tmp_path / "work"
-    work.mkdir()
-    proc = subprocess.run([*CLI, "--emulator", "--world", "simple_rooms"], cwd=work, capture_output=True, text=True,
-                          timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    _, work, run = dry_run
     assert [p.name for p in work.iterdir()] == ["runs"]
-    (run,) = (work / "runs").iterdir()
+    assert run.parent == work / "runs"
     assert {p.name for p in run.iterdir()} <= {"summary.json", "summary.txt", "report.png", "map.yaml", "map.pgm", "bag"}
 
 
