@@ -55,7 +55,7 @@ def _worker(name: str, runs: int, max_len: int, timeout_s: int, rss_limit_mb: in
 MAX_LEN = {"RPLIDAR express": 400, "RPLIDAR standard": 1024}
 
 
-def fuzz(name: str, runs: int, max_len: int, timeout_s: int, rss_limit_mb: int = 2048) -> dict:
+def fuzz(name: str, runs: int, max_len: int, timeout_s: int, rss_limit_mb: int = 6144) -> dict:
     """One target in a child process; what libFuzzer reported."""
     max_len = min(max_len, MAX_LEN.get(name, max_len))
     t0 = time.perf_counter()
@@ -85,7 +85,9 @@ def main() -> None:
     ap.add_argument("--max-len", type=int, default=2048)
     ap.add_argument("--timeout", type=int, default=10, help="seconds one input may take")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--rss-limit-mb", type=int, default=2048, help="libFuzzer's memory limit for a target's process")
+    # libFuzzer's own default, 2 GB, stopped RPLIDAR express at 795,967 inputs: the fuzzing process grows
+    # (3.0 GB at 10^6 inputs), while one input decodes alone in 36 MB and replays show no growth.
+    ap.add_argument("--rss-limit-mb", type=int, default=6144, help="libFuzzer's memory limit for a target's process")
     ap.add_argument("--only", action="append", default=[])
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/fuzz.json"))
     ap.add_argument("--worker", help=argparse.SUPPRESS)
