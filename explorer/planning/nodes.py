@@ -42,13 +42,6 @@ import numpy as np
 from p3dx_driver.errors import ConfigError
 
 
-#: Before a mission ends unreachable, a frontier that was given up (no progress, reached, or failed on an
-#: unchanged map) but that the planner reaches now is pursued once more, at most this many times a
-#: mission: "unreachable" must mean that no reachable frontier is left at all, and the cap keeps a
-#: frontier the robot cannot get to from turning the end into a time-out.
-MAX_SECOND_LOOKS = 3
-
-
 @dataclass(frozen=True)
 class NodeParams:
     """Node-memory rules (G/args and G/env unless marked).
@@ -256,8 +249,6 @@ class NodeMemory:
     :ivar turned: how far the robot has turned since the first cycle, all turns added (rad).
     :ivar travelled: how far it has driven since the first cycle (m).
     :ivar field_of_view: the widest scan seen (rad).
-    :ivar second_looks: how many times a frontier given up earlier was pursued again because no other
-        was left (see :data:`MAX_SECOND_LOOKS`).
     :ivar unreachable_since: the cycle at which the verdict "unreachable" was first given since the last
         target, or None (see :meth:`confirm_unreachable`).
     """
@@ -288,7 +279,6 @@ class NodeMemory:
     turned: float = 0.0
     travelled: float = 0.0
     field_of_view: float = 0.0
-    second_looks: int = 0
     unreachable_since: int | None = None
 
     @classmethod
@@ -308,7 +298,7 @@ class NodeMemory:
         self.goal_suspended, self.goal_signature, self.goal_near, self.goal_seen = False, None, False, False
         self.target, self.target_is_goal, self.waypoint, self.path = None, False, None, None
         self.since_selection, self.best_distance, self.stalled, self.progress_path = 0, float("inf"), 0, None
-        self.second_looks, self.unreachable_since = 0, None
+        self.unreachable_since = None
 
     # ------------------------------------------------------------------ acceptance
     def add(self, points: np.ndarray) -> int:

@@ -49,7 +49,7 @@ import numpy as np
 from explorer.mapping.occupancy import OccupancyGrid
 from explorer.planning.frontier import Frontier, FrontierParams, FrontierSearch, search_frontiers
 from explorer.planning.idle import IdleParams, distance_term, idle_scores
-from explorer.planning.nodes import MAX_SECOND_LOOKS, NodeMemory, Signature
+from explorer.planning.nodes import NodeMemory, Signature
 from explorer.planning.path import (Costmap, PlannerParams, build_costmap, is_free, plan, segment_clear,
                                     segments_clear, snap_to_free, with_robot_spot_free)
 from explorer.planning.poi import PoiParams, extract_pois, laser_pose_in_map, to_map_frame
@@ -367,17 +367,18 @@ def _search_frontiers(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p
 
 def _second_look(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p: StepParams) -> Decision | None:
     """The last check before "unreachable": a frontier the search skipped (given up, reached, parked)
-    that the planner reaches now, pursued once more (at most :data:`MAX_SECOND_LOOKS` times a mission).
+    that the planner reaches now, pursued once more, as often as it comes to this.
 
     Measured without it: nearest frontier ended 3 of 30 dev-world missions unreachable while its own
     map still held a frontier the planner reached, one it had dropped earlier for lack of progress.
+    Capped at three a mission, it still ended 3 of 80 generalisation missions so (building_7000038
+    task 1: the one frontier left, a 52-cell shadow in a room already entered, dropped for lack of
+    progress again after the three looks were spent): a frontier the planner reaches is a way on, so while one is on the map the mission goes on, to its
+    time limit if the robot never gets there. "Unreachable" is said only of a map with none.
     """
-    if memory.second_looks >= MAX_SECOND_LOOKS:
-        return None
     search = search_frontiers(costmap, robot, None, p.frontier, p.planner, None)
     if search.best is None:
         return None
-    memory.second_looks += 1
     decision = _to_frontier(costmap, memory, robot, search.best, p)
     return Decision(decision.outcome, decision.waypoint, decision.target, decision.path, "frontier, second look")
 

@@ -225,6 +225,23 @@ def test_nf_a_frontier_that_fails_to_plan_is_not_the_end():
     assert outcomes[1].outcome is Outcome.WAYPOINT and outcomes[1].target[0] > 13.0  # the opening
 
 
+@pytest.mark.parametrize("strategy", ["nf", "idle"])
+def test_a_frontier_given_up_again_and_again_is_pursued_while_the_planner_reaches_it(strategy):
+    """The room 0..14 x 0..6 opens to unseen space at its right end; the robot has given that frontier up
+    (no progress) after every selection, six times over. While the planner reaches it, each selection
+    sends the robot back to it: the mission never ends unreachable with a way on in its map."""
+    walls = [w for w in _walls(0, 0, 14, 6) if w[0] != 13.9] + [(13.9, 0, 14, 2.4), (13.9, 3.6, 14, 6)]
+    grid = _grid((20, 6), free=[(0, 0, 14, 6)], walls=walls)
+    memory = _memory(FAR_GOAL)
+    memory.suspend_goal()
+    for k in range(6):
+        d = select(grid, memory, (4.0, 3.0, 0.0), FAR_GOAL, StepParams(strategy=strategy))
+        assert d.outcome is Outcome.WAYPOINT and d.target[0] > 13.0, d
+        assert d.reason == ("frontier" if k == 0 else "frontier, second look")
+        memory.drop_target()  # no progress: the frontier joins the given-up ones
+    assert len(memory.deleted) == 6
+
+
 def test_no_target_is_judged_while_the_robot_stands_where_the_planner_cannot_place_it():
     # A 0.5 m slot, 2.5 m deep, off the room: the robot at its end is closer than the planner's radius
     # to both sides for more than the snap radius around it.
