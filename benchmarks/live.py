@@ -17,17 +17,29 @@ import io
 import json
 import socket
 import statistics
-import struct
 import tempfile
-import threading
+import multiprocessing
 import time
 from pathlib import Path
 
 import numpy as np
 
 
-def _subscriber(port: int, stop: threading.Event, counts: dict) -> None:
-    """A Foxglove client that subscribes to every channel it is told of and counts what it receives."""
+def _subscriber(port: int, stop, results) -> None:  # type: ignore[no-untyped-def]
+    """A Foxglove client, in a process of its own as a viewer would be, that subscribes to every channel
+    it is told of and puts the counts of what it received on ``results`` once ``stop`` is set.
+
+    In a thread of the benchmark's own process (as it first was) its decoding of 10 MB of frames
+    competed with the mission for the interpreter and doubled the control path's median (4.6 ms
+    against 2.2 ms with the view off), which is the benchmark's cost, not the view's."""
+    counts: dict = {}
+    try:
+        _receive(port, stop, counts)
+    finally:
+        results.put(counts)
+
+
+def _receive(port: int, stop, counts: dict) -> None:  # type: ignore[no-untyped-def]
     from websockets.sync.client import connect
 
     deadline = time.monotonic() + 30
@@ -77,8 +89,9 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
     scanner = lockstep_scanner("rplidar", site, clock)
-    view, stop, counts, per_cycle = None, threading.Event(), {}, {}
-    thread = None
+    spawn = multiprocessing.get_context("spawn")
+    view, stop, results, per_cycle = None, spawn.Event(), spawn.Queue(), {}
+    client = None
     if live:
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
@@ -93,9 +106,9 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
             per_cycle[key] = per_cycle.get(key, 0.0) + time.perf_counter() - t0
 
         view.publish = timed  # type: ignore[method-assign]
-        thread = threading.Thread(target=_subscriber, args=(port, stop, counts), daemon=True)
-        thread.start()
-        time.sleep(1.0)  # connected and subscribed before the mission starts
+        client = spawn.Process(target=_subscriber, args=(port, stop, results), daemon=True)
+        client.start()
+        time.sleep(3.0)  # started, connected and subscribed before the mission starts
     with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
         with robot, scanner:
             result = cli._run(robot, scanner, OnnxPolicy(), cli._emulator_truth(site), [goal], Path(tmp),
@@ -104,8 +117,9 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
     stop.set()
     if view is not None:
         view.close()
-    if thread is not None:
-        thread.join(5)
+    counts = results.get(timeout=30) if client is not None else {}
+    if client is not None:
+        client.join(5)
     ms = np.array(result.cycle_compute_s) * 1e3
     live_ms = np.array(list(per_cycle.values())) * 1e3 if per_cycle else np.zeros(1)
     return {"live": live, "outcome": result.outcome, "cycles": len(ms),
