@@ -15,10 +15,10 @@ import argparse
 import contextlib
 import io
 import json
+import multiprocessing
 import socket
 import statistics
 import tempfile
-import multiprocessing
 import time
 from pathlib import Path
 
@@ -89,10 +89,10 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
     robot = P3dxRobot(LockstepLink(site.robot, clock))
     robot.handshake()
     scanner = lockstep_scanner("rplidar", site, clock)
-    spawn = multiprocessing.get_context("spawn")
-    view, stop, results, per_cycle = None, spawn.Event(), spawn.Queue(), {}
-    client = None
+    view, client, per_cycle = None, None, {}
     if live:
+        spawn = multiprocessing.get_context("spawn")
+        stop, results = spawn.Event(), spawn.Queue()
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
@@ -114,12 +114,13 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
             result = cli._run(robot, scanner, OnnxPolicy(), cli._emulator_truth(site), [goal], Path(tmp),
                               Path(tmp) / "bag", "mcap", MissionConfig(goal=goal, time_limit_s=120.0), site,
                               live=view)
-    stop.set()
+    counts: dict = {}
+    if client is not None:
+        stop.set()
+        counts = results.get(timeout=30)
+        client.join(5)
     if view is not None:
         view.close()
-    counts = results.get(timeout=30) if client is not None else {}
-    if client is not None:
-        client.join(5)
     ms = np.array(result.cycle_compute_s) * 1e3
     live_ms = np.array(list(per_cycle.values())) * 1e3 if per_cycle else np.zeros(1)
     return {"live": live, "outcome": result.outcome, "cycles": len(ms),
