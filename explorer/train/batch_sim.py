@@ -268,6 +268,7 @@ class BatchSim:
         self.atlas, self.cfg = atlas, config
         self.footprint = config.footprint
         self.rew = reward or RewardConfig()
+        self.margin_body = self.footprint.grown(self.rew.body_margin_m) if self.rew.body_margin_weight > 0 else None
         self.n = config.n_envs
         self.rng = np.random.default_rng([seed, 41])
         self.fixed_worlds = None if worlds is None else np.asarray(worlds, dtype=np.int64)
@@ -407,6 +408,9 @@ class BatchSim:
             - rew.obstacle_weight * np.maximum(rew.obstacle_threshold_m - d_min, 0.0)
             + rew.progress_weight * (self.goal_dist - d_now)
         )
+        if self.margin_body is not None:
+            tight = self.atlas.world.collides_footprint(self.pose, self.margin_body, dynamic=False)
+            reward = reward - rew.body_margin_weight * tight
         reward = np.where(success, rew.goal, np.where(collision, rew.collision, reward))
         self.goal_dist[:] = d_now
         if done.size:

@@ -87,6 +87,14 @@ class Footprint:
             raise ConfigError(f"robot subtype {params.subclass!r}: its footprint does not contain the turning centre")
         return cls.rectangle(*dims)
 
+    def grown(self, margin: float) -> Footprint:
+        """The polygon with every edge pushed ``margin`` (m) outward and the corners mitred: it contains
+        every point within ``margin`` of the body (exactly that set along the edges, a little more at the
+        corners), so a wall it touches is a wall the body comes within ``margin`` of, or nearly."""
+        n_prev, n_next = np.roll(self._normals, 1, axis=0), self._normals
+        mitre = (n_prev + n_next) / (1.0 + (n_prev * n_next).sum(axis=1))[:, None]
+        return Footprint(self.vertices + margin * mitre)
+
     # ------------------------------------------------------------------ geometry
     @property
     def circumradius(self) -> float:

@@ -102,3 +102,15 @@ def test_sweep_does_not_tunnel_through_a_one_cell_wall() -> None:
     f = float(world.sweep_footprint(start, end, P3DX))
     stop = start[0] + f * (end[0] - start[0])
     assert 1.0 - 0.21 - 0.02 < stop < 1.0 - 0.21
+
+
+def test_a_grown_footprint_holds_every_point_within_the_margin_and_no_far_one() -> None:
+    grown = P3DX.grown(0.04)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.6, 0.6, size=(20000, 2))
+    d = P3DX.signed_distance(pts)
+    inside_grown = grown.signed_distance(pts) <= 0
+    assert inside_grown[d <= 0.04].all()
+    assert not inside_grown[d > 0.04 * np.sqrt(2) + 1e-9].any()  # a mitred corner reaches no farther
+    assert grown.half_width == pytest.approx(P3DX.half_width + 0.04)
+    assert grown.rear == pytest.approx(P3DX.rear + 0.04)

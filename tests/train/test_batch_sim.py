@@ -123,6 +123,19 @@ def test_turn_in_place_collides_with_the_rear_corner() -> None:
     assert collided
 
 
+def test_a_wall_within_the_body_margin_costs_every_step_and_one_beyond_it_nothing() -> None:
+    """The shaping term that stands in for what the front scan cannot see: a wall 0.02 m behind the rear
+    face is inside the 0.04 m margin, one 0.06 m behind it is not; the robot stands still facing away."""
+    rewards = []
+    for gap in (0.02, 0.06):
+        spec = box_world(walls=[(4.0, 0.0, 4.2, 8.0)])
+        sim = make(spec, quiet(), (4.2 + 0.301 + gap, 4.0, 0.0), (8.0, 4.0))
+        _, r, term, _, _ = sim.step(np.array([[0.0, 0.0]]))
+        assert not term[0]
+        rewards.append(float(r[0]))
+    assert rewards[1] - rewards[0] == pytest.approx(sim.rew.body_margin_weight, abs=1e-5)
+
+
 def test_success_and_reward() -> None:
     sim = make(box_world(), quiet(), (2.0, 4.0, 0.0), (3.5, 4.0))
     total = 0.0
