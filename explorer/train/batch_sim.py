@@ -410,6 +410,7 @@ class BatchSim:
         )
         if self.margin_body is not None:
             tight = self.atlas.world.collides_footprint(self.pose, self.margin_body, dynamic=False)
+            tight |= ((self._body_gap(people) <= rew.body_margin_m) & self.person_on).any(axis=1)
             reward = reward - rew.body_margin_weight * tight
         reward = np.where(success, rew.goal, np.where(collision, rew.collision, reward))
         self.goal_dist[:] = d_now
