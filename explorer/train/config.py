@@ -96,7 +96,7 @@ class RewardConfig:
     """Weight of the r3 obstacle term."""
     body_margin_m: float = 0.04
     """Shaping: the clearance (m) the whole footprint should keep from walls and people, rear corners included."""
-    body_margin_weight: float = 8.0
+    body_margin_weight: float = 4.0
     """Penalty per step that ends with a wall or a person within ``body_margin_m`` of the footprint. The
     state sees only the front 180 deg, and the collisions of a policy trained without this term are turns
     with the front clear: a rear corner or a flank swinging into a door post already passed. A collision
