@@ -54,10 +54,12 @@ def test_teleop_drives_at_most_vmax_and_the_dead_man_stops_the_robot(served) -> 
     assert proc.stdin is not None and proc.stdout is not None
     proc.stdout.readline()  # the banner: connected, the scanner streams
     x0 = site.robot.true_pose[0]
-    for _ in range(20):  # 'w' held for 2 s
+    t0 = time.monotonic()
+    for _ in range(20):  # 'w' held for 2 s (longer on a loaded machine: the bound below uses the real time)
         proc.stdin.write(b"w")
         proc.stdin.flush()
         time.sleep(0.1)
+    held_s = time.monotonic() - t0
     moving = abs(site.robot.velocity[0])
     time.sleep(2.0)  # the keys stop: the dead-man (0.5 s) and the braking
     still = abs(site.robot.velocity[0])
@@ -67,7 +69,8 @@ def test_teleop_drives_at_most_vmax_and_the_dead_man_stops_the_robot(served) -> 
     out = proc.stdout.read()
     assert moving > 0.1 and still < 0.01
     assert max(abs(s.v) for s in site.robot.ground_truth) <= 0.25 + 1e-3  # never above --vmax
-    assert 0.2 < site.robot.true_pose[0] - x0 < 0.6
+    # at most --vmax for the time held plus the 0.5 s dead-man, then the 0.3 m/s^2 braking (0.25^2 / 0.6 m)
+    assert 0.2 < site.robot.true_pose[0] - x0 < 0.25 * (held_s + 0.5) + 0.25**2 / 0.6
     assert b"stopped at" in out
 
 
