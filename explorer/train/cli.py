@@ -78,7 +78,7 @@ train_app = typer.Typer(add_completion=False, help="Train the TD3 local policy f
 def train_cmd(
     seed: int = typer.Option(1, help="Run seed (numpy, torch, worlds); 1 is the shipped model's (see its card)."),
     env_steps: int = typer.Option(5_000_000, help="Environment steps to train for."),
-    minutes: float = typer.Option(40.0, help="Wall-time safety limit in minutes."),
+    minutes: float = typer.Option(30.0, help="Wall-time limit in minutes (the training bar: a run converges within 30 min on 2 cores)."),
     n_envs: int = typer.Option(128, help="Environments per batch."),
     updates_per_step: int = typer.Option(4, help="Gradient steps per batched simulator step."),
     stop_at_target: bool = typer.Option(True, help="Stop at the first validation with >= 95 % success and <= 2 % collisions."),
