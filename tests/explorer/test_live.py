@@ -57,7 +57,9 @@ def test_a_client_subscribes_to_scan_and_map_and_decodes_them(tmp_path: Path) ->
                     continue
     finally:
         proc.send_signal(signal.SIGTERM)
-        proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)
+    assert len(got["/scan"]) >= 5 and got["/map"], (
+        f"in 90 s: {len(got['/scan'])} /scan and {len(got['/map'])} /map received; the mission's stderr:\n{err[-3000:]}")
     scan, grid = got["/scan"][-1], got["/map"][-1]
     assert scan.header.frame_id == "laser" and len(scan.ranges) > 100 and scan.range_max > 1.0
     assert grid.header.frame_id == "map" and grid.info.width * grid.info.height == len(grid.data) > 0
