@@ -373,8 +373,9 @@ def _second_look(costmap: Costmap, memory: NodeMemory, robot: np.ndarray, p: Ste
     map still held a frontier the planner reached, one it had dropped earlier for lack of progress.
     Capped at three a mission, it still ended 3 of 80 generalisation missions so (building_7000038
     task 1: the one frontier left, a 52-cell shadow in a room already entered, dropped for lack of
-    progress again after the three looks were spent): a frontier the planner reaches is a way on, so while one is on the map the mission goes on, to its
-    time limit if the robot never gets there. "Unreachable" is said only of a map with none.
+    progress again after the three looks were spent). A frontier the planner reaches is a way on, so
+    while one is on the map the mission goes on, to its time limit if the robot never gets there.
+    "Unreachable" is said only of a map with none.
     """
     search = search_frontiers(costmap, robot, None, p.frontier, p.planner, None)
     if search.best is None:

@@ -378,7 +378,8 @@ class BatchSim:
         gap = self._body_gap(self._people_xy(s=s_new))
         self.person_s = np.where(gap > PERSON_YIELD_GAP_M, s_new, self.person_s)
         people = self._people_xy()
-        hit_person = ((self._body_gap(people) <= 0) & self.person_on).any(axis=1)
+        people_gap = self._body_gap(people)
+        hit_person = ((people_gap <= 0) & self.person_on).any(axis=1)
 
         self.prev_action = act
         self.steps += 1
@@ -410,7 +411,7 @@ class BatchSim:
         )
         if self.margin_body is not None:
             tight = self.atlas.world.collides_footprint(self.pose, self.margin_body, dynamic=False)
-            tight |= ((self._body_gap(people) <= rew.body_margin_m) & self.person_on).any(axis=1)
+            tight |= ((people_gap <= rew.body_margin_m) & self.person_on).any(axis=1)
             reward = reward - rew.body_margin_weight * tight
         reward = np.where(success, rew.goal, np.where(collision, rew.collision, reward))
         self.goal_dist[:] = d_now
