@@ -72,6 +72,7 @@ def _receive(port: int, stop, counts: dict) -> None:  # type: ignore[no-untyped-
 def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-def]
     from explorer import cli
     from explorer.bag import make_typestore
+    from explorer.bag.schemas import TOPICS
     from explorer.live import LiveView
     from explorer.mission import MissionConfig
     from explorer.policy.onnx_policy import OnnxPolicy
@@ -96,7 +97,7 @@ def one_run(world, task: dict, live: bool) -> dict:  # type: ignore[no-untyped-d
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        view = LiveView("127.0.0.1", port, make_typestore())
+        view = LiveView("127.0.0.1", port, make_typestore(), TOPICS)
         publish = view.publish
 
         def timed(topic: str, typename: str, t_ns: int, data: bytes) -> None:

@@ -181,11 +181,12 @@ def explore(goal: tuple[float, float] | None = typer.Option(None, "--goal", help
         view = None
         if live is not None:  # before the robot moves: a port in use is one line and exit 1
             from explorer.bag import make_typestore
+            from explorer.bag.schemas import TOPICS
             from explorer.live import LiveView, parse_address
 
             if bag_format != "mcap":
                 raise ConfigError("--live serves ROS 2 messages: use it with --bag-format mcap")
-            view = LiveView(*parse_address(live), make_typestore())
+            view = LiveView(*parse_address(live), make_typestore(), TOPICS)
             typer.echo(f"live view: {view.url} (Foxglove: Open connection, Foxglove WebSocket)")
         if emulator:
             robot, scanner, site, goals, goals_world, servers = _emulated(world, start, goals, return_home, laser,

@@ -7,6 +7,10 @@ is what the bag will hold, and its 3D panel finds the map, the scan, the robot's
 nodes and the waypoint on the same topics and frames. A client that connects mid-run is sent the latest
 ``/tf_static``, ``/map`` and ``/goal_pose`` when it subscribes, so it sees the frames and the map at once.
 
+Every topic of the bag's layout is a channel before the server listens, so a client learns them all as it
+connects. Channels created later, while a client is connected, were advertised to it in a race: on a loaded
+machine a client's subscription to ``/scan`` came back "unknown channel" and it never got a scan.
+
 It uses ``foxglove-sdk`` (the maintained Python SDK of Foxglove; MIT licence; the ``live`` extra). The
 server binds loopback unless told a host. A cycle only queues its messages (after the command is sent);
 the server's own thread serialises nothing more, copies only what a client subscribed to, and sends it.
@@ -48,19 +52,23 @@ def parse_address(text: str) -> tuple[str, int]:
 class LiveView:
     """A Foxglove WebSocket server fed by a bag logger (:meth:`publish` is a :attr:`BagLogger.sinks` entry).
 
+    :param topics: topic -> ROS 2 message type of every topic the logger may write (the bag's layout).
     :raises ConfigError: the address cannot be listened on (in use, not this machine's), or
         ``foxglove-sdk`` is not installed.
     """
 
-    def __init__(self, host: str, port: int, typestore: Any) -> None:
+    def __init__(self, host: str, port: int, typestore: Any, topics: dict[str, str]) -> None:
         try:
             import foxglove
         except ImportError:
             raise ConfigError("--live needs foxglove-sdk: pip install 'p3dx-explore[live]'") from None
-        self._fg = foxglove
-        self._ts = typestore
         self._context = foxglove.Context()
         self._channels: dict[str, Any] = {}
+        for topic, typename in topics.items():
+            text, _ = typestore.generate_msgdef(typename, ros_version=2)
+            schema = foxglove.Schema(name=typename, encoding="ros2msg", data=text.encode())
+            self._channels[topic] = foxglove.Channel(topic, schema=schema, message_encoding="cdr",
+                                                     context=self._context)
         self._latest: dict[str, tuple[bytes, int]] = {}
         self._lock = threading.Lock()
         view = self
@@ -97,13 +105,8 @@ class LiveView:
 
     def _pump(self) -> None:
         while (item := self._queue.get()) is not None:
-            topic, typename, t_ns, data = item
-            channel = self._channels.get(topic)
-            if channel is None:
-                text, _ = self._ts.generate_msgdef(typename, ros_version=2)
-                schema = self._fg.Schema(name=typename, encoding="ros2msg", data=text.encode())
-                channel = self._channels[topic] = self._fg.Channel(topic, schema=schema, message_encoding="cdr",
-                                                                   context=self._context)
+            topic, _, t_ns, data = item
+            channel = self._channels[topic]
             if topic in LATCHED:
                 with self._lock:
                     self._latest[topic] = (bytes(data), t_ns)
@@ -113,9 +116,8 @@ class LiveView:
     def _resend(self, topic: str) -> None:
         with self._lock:
             latest = self._latest.get(topic)
-        channel = self._channels.get(topic)
-        if latest is not None and channel is not None:
-            channel.log(latest[0], log_time=latest[1])
+        if latest is not None:
+            self._channels[topic].log(latest[0], log_time=latest[1])
 
     def close(self) -> None:
         self._queue.put(None)

@@ -39,27 +39,33 @@ def test_a_client_subscribes_to_scan_and_map_and_decodes_them(tmp_path: Path) ->
                              "--report", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ts = make_typestore()
     got: dict[str, list] = {"/scan": [], "/map": []}
+    closes: list[str] = []
     try:
         assert proc.stdout is not None
         assert f"ws://127.0.0.1:{port}" in proc.stdout.readline()
         deadline = time.monotonic() + 90
-        # A server may drop a client that falls behind (this machine may be loaded): connect again.
+        # A server may drop a client that falls behind (this machine may be loaded): connect again. The
+        # map is one message of width x height bytes; it grows by 256-cell chunks, and at 4 x 4 chunks it
+        # passes the 1 MiB that websockets accepts by default, so the client takes messages of any size,
+        # as Foxglove's own does.
         while time.monotonic() < deadline and not (len(got["/scan"]) >= 5 and got["/map"]):
             try:
-                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5)
+                ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5, max_size=None)
             except OSError:
                 time.sleep(0.2)
                 continue
             with ws:
                 try:
                     _receive(ws, ts, got, deadline)
-                except ConnectionClosed:
+                except ConnectionClosed as closed:
+                    closes.append(str(closed))
                     continue
     finally:
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     assert len(got["/scan"]) >= 5 and got["/map"], (
-        f"in 90 s: {len(got['/scan'])} /scan and {len(got['/map'])} /map received; the mission's stderr:\n{err[-3000:]}")
+        f"in 90 s: {len(got['/scan'])} /scan and {len(got['/map'])} /map received, connections closed: {closes}; "
+        f"the mission's stderr:\n{err[-3000:]}")
     scan, grid = got["/scan"][-1], got["/map"][-1]
     assert scan.header.frame_id == "laser" and len(scan.ranges) > 100 and scan.range_max > 1.0
     assert grid.header.frame_id == "map" and grid.info.width * grid.info.height == len(grid.data) > 0
