@@ -4,7 +4,9 @@ generalisation worlds, each mission with a fault of the matrix at random (or non
 
 Run: ``python benchmarks/soak.py [--hours 4] [--seed 0] [--out benchmarks/results/soak.json]``.
 
-Per 10 minutes of robot time it records the process's resident memory and the control path's cycle-time
+After each mission the allocator's free pages go back to the system, as a campaign worker's do
+(:mod:`explorer.process_memory`). Per 10 minutes of robot time it records the process's resident memory
+(and what it was before that release) and the control path's cycle-time
 percentiles; per mission its world, task, fault, the outcome and reason its report states, collisions,
 wrong commands executed, robot and wall seconds. A mission that takes more than ``--hang-s`` wall seconds
 is stopped by an alarm and counted as a hang. Prints the summary JSON; writes everything to ``--out``.
@@ -19,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 import time
@@ -29,18 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from explorer.fault_campaign import FAULT_CLASSES, FaultClass, run_fault
+from explorer.process_memory import release_freed_memory, rss_mb
 
 #: Robot seconds a window spans.
 WINDOW_S = 600.0
 #: The fault classes a soak draws from: the whole matrix, and no fault at all as often as any one of them.
 NO_FAULT = FaultClass("no fault", "none")
-
-
-def rss_mb() -> float:
-    """Resident memory of this process now (Linux /proc), MB."""
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
 class _Hang(Exception):
@@ -69,6 +64,7 @@ def main() -> None:
     cache = {(w.source, w.name): load_world(w.source, w.name) for w in worlds}
     warm_world, warm_tasks = cache[(worlds[0].source, worlds[0].name)]
     run_fault(NO_FAULT, warm_world, {**warm_tasks[0], "world": worlds[0].name}, 0, policy=policy, time_limit_s=120.0)
+    release_freed_memory()
     rss_warm = rss_mb()
     classes = [NO_FAULT, *FAULT_CLASSES]
     robot_s, wall0 = 0.0, time.perf_counter()
@@ -101,10 +97,13 @@ def main() -> None:
         record.pop("incidents", None)
         missions.append(record)
         robot_s += record.get("mission_s") or 0.0
+        rss_held = rss_mb()
+        release_freed_memory()  # as a campaign worker does after each run (explorer.process_memory)
         if robot_s >= next_window:
             ms = np.array(cycles) if cycles else np.zeros(1)
             windows.append({"robot_h": round(robot_s / 3600.0, 3), "wall_s": round(time.perf_counter() - wall0, 1),
-                            "missions": len(missions), "rss_mb": round(rss_mb(), 1), "cycles": len(cycles),
+                            "missions": len(missions), "rss_mb": round(rss_mb(), 1),
+                            "rss_before_release_mb": round(rss_held, 1), "cycles": len(cycles),
                             "cycle_median_ms": round(float(np.median(ms)), 3),
                             "cycle_p99_ms": round(float(np.percentile(ms, 99)), 3),
                             "cycle_max_ms": round(float(ms.max()), 3)})

@@ -30,6 +30,7 @@ from contextlib import closing
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from explorer.process_memory import release_freed_memory
 from p3dx_driver.errors import ConfigError
 
 #: Strategies a campaign may cross: the global layer's own (IDLE, nearest frontier), GDAE's released
@@ -223,6 +224,8 @@ def run_spec(spec: RunSpec, keep_bags: Path | None = None) -> dict:
     except Exception as exc:  # noqa: BLE001 - a run's failure is its record, never the campaign's end
         return {**base, "failed": True, "error": f"{type(exc).__name__}: {exc}", "reached": False, "spl": 0.0,
                 "wall_s": round(time.perf_counter() - t0, 1)}
+    finally:
+        release_freed_memory()  # a worker runs mission after mission (explorer.process_memory)
 
 
 # --------------------------------------------------------------------------------------------- running
