@@ -127,12 +127,26 @@ def main() -> None:
         "rss_mb_growth_after_warmup": round(max(after) - after[0], 1) if after else None,
         "cycle_median_ms_windows": [min(med), max(med)] if med else None,
         "cycle_p99_ms_windows": [min(p99), max(p99)] if p99 else None,
+        # Flat or growing: the least-squares trend of the windows' percentiles over the run, as a share
+        # of their mean (a cost that grows with the hours shows here; a noisy machine shows in the ranges).
+        "cycle_median_trend_pct_over_run": _trend_pct(windows, "cycle_median_ms"),
+        "cycle_p99_trend_pct_over_run": _trend_pct(windows, "cycle_p99_ms"),
         "faults_drawn": dict(Counter(m["fault"] for m in missions)),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"summary": summary, "windows": windows, "missions": missions}, indent=1) + "\n",
                         encoding="utf-8")
     print(json.dumps(summary, indent=1))
+
+
+def _trend_pct(windows: list[dict], key: str) -> float | None:
+    """Change of ``key`` from the first window to the last along its least-squares line, in % of its mean."""
+    if len(windows) < 3:
+        return None
+    t = np.array([w["robot_h"] for w in windows])
+    y = np.array([w[key] for w in windows])
+    slope = np.polyfit(t, y, 1)[0]
+    return round(float(100.0 * slope * (t[-1] - t[0]) / y.mean()), 1)
 
 
 if __name__ == "__main__":
