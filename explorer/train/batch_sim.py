@@ -390,9 +390,15 @@ class BatchSim:
         terminated = collision | success
         truncated = (self.steps >= cfg.max_steps) & ~terminated
 
-        # One scan for every env's final view plus the first view of each env that starts over.
+        tight = None
+        if self.margin_body is not None:  # at the poses the step ended at, before any reset moves them
+            tight = self.atlas.world.collides_footprint(self.pose, self.margin_body, dynamic=False)
+            tight |= ((people_gap <= rew.body_margin_m) & self.person_on).any(axis=1)
+
+        # One scan for every env's final view plus the first view of each env that starts over. The final
+        # views are of copies: the reset below writes the new episodes' poses and goals into these arrays.
         done = np.flatnonzero(terminated | truncated)
-        parts = [(self.pose, self.goal, self.prev_action, people, self.person_on)]
+        parts = [(self.pose.copy(), self.goal.copy(), self.prev_action.copy(), people, self.person_on.copy())]
         if done.size:
             self.episodes[done] += 1
             self._reset_envs(done)
@@ -409,9 +415,7 @@ class BatchSim:
             - rew.obstacle_weight * np.maximum(rew.obstacle_threshold_m - d_min, 0.0)
             + rew.progress_weight * (self.goal_dist - d_now)
         )
-        if self.margin_body is not None:
-            tight = self.atlas.world.collides_footprint(self.pose, self.margin_body, dynamic=False)
-            tight |= ((people_gap <= rew.body_margin_m) & self.person_on).any(axis=1)
+        if tight is not None:
             reward = reward - rew.body_margin_weight * tight
         reward = np.where(success, rew.goal, np.where(collision, rew.collision, reward))
         self.goal_dist[:] = d_now

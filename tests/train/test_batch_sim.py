@@ -89,8 +89,13 @@ def test_collision_with_wall_terminates() -> None:
     assert k > 10
     # the robot disc stopped at contact, no deeper than one sweep sample
     assert sim.steps[0] == 0  # auto-reset happened
-    x_hit = info["final_obs"]  # final view exists and is a valid state
-    assert x_hit.shape == (1, sc.STATE_DIM)
+    # The final view is the one at contact, not the next episode's first: the wall is at the laser's
+    # front, the waypoint still the old one, 8 - 3.79 m off and straight ahead.
+    x_hit = info["final_obs"][0]
+    front = x_hit[: sc.N_SECTORS][8:12].min() * sc.MAX_RANGE_M
+    assert front == pytest.approx(0.21 - 0.021, abs=0.02)
+    assert x_hit[sc.N_SECTORS] * sc.GOAL_DIST_CLIP_M == pytest.approx(8.0 - (4.0 - 0.21), abs=0.02)
+    assert x_hit[sc.N_SECTORS + 1] == pytest.approx(1.0, abs=1e-3)
     del shift
 
 
