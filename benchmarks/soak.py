@@ -59,11 +59,14 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     worlds, _ = discover(["dev", "gen"])
     policy = OnnxPolicy()
-    # Warm-up, before any window: every world built once (the harness's own cache, some 8 MB a world, is
-    # not the stack's memory), and one mission for numba's kernels and onnxruntime.
-    cache = {(w.source, w.name): load_world(w.source, w.name) for w in worlds}
-    warm_world, warm_tasks = cache[(worlds[0].source, worlds[0].name)]
+    # Warm-up, before any window: one mission, for numba's kernels and onnxruntime. Each mission then builds
+    # its world afresh and drops it after, as a run of p3dx-explore does: a cache of every world would grow
+    # as missions first use each one (their lazily built parts, the surface normals and masks), which is
+    # the harness's memory, not the stack's (measured: the resident memory of a soak with such a cache
+    # rose 224 MB and went flat once every world had been used).
+    warm_world, warm_tasks = load_world(worlds[0].source, worlds[0].name)
     run_fault(NO_FAULT, warm_world, {**warm_tasks[0], "world": worlds[0].name}, 0, policy=policy, time_limit_s=120.0)
+    del warm_world, warm_tasks
     release_freed_memory()
     rss_warm = rss_mb()
     classes = [NO_FAULT, *FAULT_CLASSES]
@@ -75,7 +78,7 @@ def main() -> None:
     next_window = WINDOW_S
     while robot_s < args.hours * 3600.0:
         entry = worlds[int(rng.integers(len(worlds)))]
-        world, tasks = cache[(entry.source, entry.name)]
+        world, tasks = load_world(entry.source, entry.name)
         task = {**tasks[int(rng.integers(len(tasks)))], "world": entry.name}
         fault = classes[int(rng.integers(len(classes)))]
         seed = int(rng.integers(1 << 30))
@@ -97,6 +100,7 @@ def main() -> None:
         record.pop("incidents", None)
         missions.append(record)
         robot_s += record.get("mission_s") or 0.0
+        del world, tasks
         rss_held = rss_mb()
         release_freed_memory()  # as a campaign worker does after each run (explorer.process_memory)
         if robot_s >= next_window:

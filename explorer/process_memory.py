@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 import os
 
 _LIBC_NAME = ctypes.util.find_library("c")
@@ -27,8 +28,11 @@ def rss_mb() -> float:
 
 
 def release_freed_memory() -> bool:
-    """Hand the allocator's free heap pages back to the system (glibc ``malloc_trim(0)``). True if it
-    released any; False where the C library has no such call (musl, macOS), where nothing is needed."""
+    """Collect the garbage cycles a mission leaves (its objects refer to each other, so reference counts
+    alone never free them), then hand the allocator's free heap pages back to the system (glibc
+    ``malloc_trim(0)``). True if pages went back; False where the C library has no such call (musl,
+    macOS), where nothing is needed."""
+    gc.collect()
     if _LIBC_NAME is None:
         return False
     libc = ctypes.CDLL(_LIBC_NAME)

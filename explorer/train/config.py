@@ -97,11 +97,11 @@ class RewardConfig:
     body_margin_m: float = 0.04
     """Shaping: the clearance (m) the whole footprint should keep from walls and people, rear corners included."""
     body_margin_weight: float = 4.0
-    """Penalty per step that ends with a wall or a person within ``body_margin_m`` of the footprint. The
-    state sees only the front 180 deg, and the collisions of a policy trained without this term are turns
-    with the front clear: a rear corner or a flank swinging into a door post already passed. A collision
-    teaches that once per episode; the near misses before it teach it every step. 0.04 m leaves a 0.65 m
-    door passable without it (0.11 m each side of the 0.425 m body)."""
+    """Penalty per step that ends with a wall or a person within ``body_margin_m`` of the footprint. A
+    collision teaches once per episode; the near misses before it teach every step, all round the polygon
+    (the rear corners too, which the front scan does not show). It cut the collisions in 2000 unseen
+    episodes from 3.5 % to 2.5-2.9 % (three seeds). 0.04 m leaves a 0.65 m door passable without it
+    (0.11 m each side of the 0.425 m body)."""
     progress_weight: float = 5.0
     """Shaping: ``progress_weight * (d_prev - d_now)`` per step, metres of approach to the waypoint. It is a
     potential difference (undiscounted), so over an episode it sums to the net approach and mostly speeds up
