@@ -5,9 +5,8 @@ keeps what is freed inside its heap arenas for reuse, and its mmap threshold ris
 freed, so after missions in large buildings a long-lived process holds hundreds of MB that no object
 uses. Measured (60 missions with every fault class of the matrix, one process): resident memory wandered
 349-408 MB, but 341-348 MB after the allocator was asked to give back its free pages, with the count of
-Python objects flat. That is why the soak's resident memory rose by 224 MB without a leak to show for it.
-:func:`release_freed_memory` after each mission returns those pages, so resident memory measures what the
-stack holds.
+Python objects flat. :func:`release_freed_memory` after each mission returns those pages, so resident
+memory measures what the process holds.
 """
 
 from __future__ import annotations
