@@ -1,7 +1,7 @@
 """Every knob of the batch simulator, the reward and TD3, as frozen dataclasses saved with each run.
 
-Defaults are the configuration of the shipped model (``p3dx-train`` with no options reproduces it, given the
-seed recorded in the model card).
+Defaults are the configuration of the shipped model (``p3dx-train`` with no options and the seed recorded
+in the model card trains it again: the same recipe, not the same bytes; see models/README.md).
 """
 
 from __future__ import annotations
@@ -147,7 +147,7 @@ class TrainConfig:
     seed: int = 1
     """Seeds numpy, torch, the world seeds and the simulator."""
     total_env_steps: int = 5_000_000
-    """Environment steps to train for (the run is deterministic for a seed up to this bound)."""
+    """Environment steps to train for (a seed fixes the run's draws, not its floating-point order)."""
     time_budget_s: float = 2400.0
     """Safety limit: stop after this much wall time (s) even if ``total_env_steps`` is not reached."""
     learning_starts: int = 50_000
