@@ -16,7 +16,13 @@ import ctypes.util
 import gc
 import os
 
-_LIBC_NAME = ctypes.util.find_library("c")
+def _malloc_trim():  # type: ignore[no-untyped-def]
+    """glibc's ``malloc_trim``, or None where the C library has none."""
+    name = ctypes.util.find_library("c")
+    return getattr(ctypes.CDLL(name), "malloc_trim", None) if name is not None else None
+
+
+_MALLOC_TRIM = _malloc_trim()
 
 
 def rss_mb() -> float:
@@ -32,8 +38,4 @@ def release_freed_memory() -> bool:
     ``malloc_trim(0)``). True if pages went back; False where the C library has no such call (musl,
     macOS), where nothing is needed."""
     gc.collect()
-    if _LIBC_NAME is None:
-        return False
-    libc = ctypes.CDLL(_LIBC_NAME)
-    trim = getattr(libc, "malloc_trim", None)
-    return bool(trim(0)) if trim is not None else False
+    return bool(_MALLOC_TRIM(0)) if _MALLOC_TRIM is not None else False
